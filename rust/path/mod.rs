@@ -1,0 +1,97 @@
+//! Desired paths f(w) with their tangents f'(w): built-in curves and user expressions.
+
+pub mod curves;
+pub mod dual;
+pub mod expr;
+pub mod expression;
+pub mod spec;
+
+use crate::math::{Real, Vector};
+use std::sync::Arc;
+
+pub use curves::{Circle, Ellipse, FigureEight, Helix, LissajousCurve, LissajousKnot, Line};
+pub use expression::ExpressionPath;
+pub use spec::PathSpec;
+
+/// A desired path in D dimensions, parametrised by the virtual coordinate w.
+pub trait Path<const D: usize>: Send + Sync + std::fmt::Debug {
+    /// Position f(w) and tangent f'(w) = df/dw, computed together (they share sines and cosines).
+    fn eval(&self, w: Real) -> (Vector<D>, Vector<D>);
+
+    /// The period in w of a closed path, `None` for an open one.
+    fn period(&self) -> Option<Real>;
+
+    /// Position f(w).
+    fn position(&self, w: Real) -> Vector<D> {
+        self.eval(w).0
+    }
+
+    /// Tangent f'(w).
+    fn tangent(&self, w: Real) -> Vector<D> {
+        self.eval(w).1
+    }
+}
+
+/// A path of either dimension, as the simulations and bindings hold it.
+#[derive(Debug, Clone)]
+pub enum AnyPath {
+    /// A planar path.
+    D2(Arc<dyn Path<2>>),
+    /// A path in space.
+    D3(Arc<dyn Path<3>>),
+}
+
+impl AnyPath {
+    /// Builds and validates the path a spec describes.
+    pub fn from_spec(spec: &PathSpec) -> crate::CoreResult<Self> {
+        spec.build()
+    }
+
+    /// The dimension n of the path's space.
+    pub fn dim(&self) -> usize {
+        match self {
+            AnyPath::D2(_) => 2,
+            AnyPath::D3(_) => 3,
+        }
+    }
+
+    /// The period of a closed path, `None` for an open one.
+    pub fn period(&self) -> Option<Real> {
+        match self {
+            AnyPath::D2(p) => p.period(),
+            AnyPath::D3(p) => p.period(),
+        }
+    }
+
+    /// Evaluates f and f' at every w, writing row-major (len(w), dim) into `pos` and `tan`.
+    pub fn eval_many(&self, w: &[Real], pos: &mut [Real], tan: &mut [Real]) {
+        fn go<const D: usize>(p: &dyn Path<D>, w: &[Real], pos: &mut [Real], tan: &mut [Real]) {
+            for ((wi, pc), tc) in w.iter().zip(pos.chunks_exact_mut(D)).zip(tan.chunks_exact_mut(D)) {
+                let (f, df) = p.eval(*wi);
+                pc.copy_from_slice(f.as_slice());
+                tc.copy_from_slice(df.as_slice());
+            }
+        }
+        match self {
+            AnyPath::D2(p) => go(p.as_ref(), w, pos, tan),
+            AnyPath::D3(p) => go(p.as_ref(), w, pos, tan),
+        }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod testing {
+    use super::*;
+
+    /// Largest deviation of f' from central finite differences of f over `ws`, relative to |f'|+1.
+    pub fn max_fd_error<const D: usize>(p: &dyn Path<D>, ws: impl Iterator<Item = Real>) -> Real {
+        let h = 1e-6;
+        let mut worst: Real = 0.0;
+        for w in ws {
+            let fd = (p.position(w + h) - p.position(w - h)) / (2.0 * h);
+            let d = p.tangent(w);
+            worst = worst.max((fd - d).norm() / (1.0 + d.norm()));
+        }
+        worst
+    }
+}
