@@ -1,0 +1,70 @@
+"""platoon: spontaneous-ordering robot platoons under distributed guiding vector fields.
+
+>>> import platoon
+>>> traj = platoon.simulate(platoon.load_scenario("reference-circle-3"))
+>>> print(platoon.metrics.summary(traj))  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from . import _core
+from .errors import (
+    ConfigError,
+    PlatoonError,
+    PlatoonWarning,
+    SimulationError,
+    SimulationInterrupted,
+)
+
+__version__: str = _core.__version__
+
+from . import metrics  # noqa: E402
+from .config import (  # noqa: E402
+    Circle,
+    Control,
+    Ellipse,
+    Expression,
+    Helix,
+    Line,
+    Lissajous,
+    Lissajous3d,
+    LissajousCurve,
+    PathSpec,
+    Robots,
+    Scenario,
+    Spacing,
+    Target,
+    builtin_scenarios,
+    load_scenario,
+)
+from .simulate import simulate  # noqa: E402
+from .trajectory import Trajectory, load_trajectory  # noqa: E402
+
+__all__ = [
+    "Circle",
+    "ConfigError",
+    "Control",
+    "Ellipse",
+    "Expression",
+    "Helix",
+    "Line",
+    "Lissajous",
+    "Lissajous3d",
+    "LissajousCurve",
+    "PathSpec",
+    "PlatoonError",
+    "PlatoonWarning",
+    "Robots",
+    "Scenario",
+    "SimulationError",
+    "SimulationInterrupted",
+    "Spacing",
+    "Target",
+    "Trajectory",
+    "__version__",
+    "builtin_scenarios",
+    "load_scenario",
+    "load_trajectory",
+    "metrics",
+    "simulate",
+]

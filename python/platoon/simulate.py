@@ -1,0 +1,142 @@
+"""Runs a scenario through the Rust core: checks, chunks, progress, interrupts."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from . import _core
+from .config import Scenario
+from .errors import PlatoonWarning, SimulationInterrupted
+from .trajectory import ARRAYS, Trajectory
+
+#: Robot-steps per chunk: small enough that Ctrl-C and the progress bar respond within a
+#: fraction of a second, large enough that the per-call overhead vanishes.
+CHUNK_ROBOT_STEPS = 2_000_000
+#: Runs with at least this many robot-steps show a progress bar unless told otherwise.
+PROGRESS_ROBOT_STEPS = 5_000_000
+
+
+def max_tangent_norm(scenario: Scenario) -> float:
+    """max |f'(w)| over one period of a closed path, or over the robots' w range +- 2 pi."""
+    period = scenario.path.period
+    w0 = scenario.initial_state[1]
+    if period is not None:
+        w = np.linspace(-period / 2, period / 2, 4097)
+    else:
+        speed = abs(scenario.control.speed) * scenario.steps * scenario.dt
+        w = np.linspace(w0.min() - 2 * math.pi, w0.max() + 2 * math.pi + speed, 4097)
+    return float(np.max(np.linalg.norm(scenario.path.eval(w)[1], axis=1)))
+
+
+def check_scenario(scenario: Scenario) -> list[str]:
+    """Warnings worth giving before a run (each is also issued as a PlatoonWarning)."""
+    msgs = []
+    if scenario.integrator == "euler":
+        k = max(scenario.control.k_per_axis(scenario.dim))
+        fmax = max_tangent_norm(scenario)
+        g = scenario.dt * k * (1 + fmax**2)
+        if g >= 2:
+            msgs.append(
+                f"Euler is unstable here: dt k (1 + max|f'|^2) = {scenario.dt:g} * {k:g} * "
+                f"(1 + {fmax:.4g}^2) = {g:.4g} >= 2; expect a scattered cloud of points instead of "
+                "the path (reduce dt or k, or use integrator = 'rk4')"
+            )
+    period = scenario.path.period
+    n, d = scenario.n_robots, scenario.spacing.d_opt
+    if period is not None and n * d > period:
+        msgs.append(
+            f"{n} robots at d_opt = {d:.4g} rad need {n * d:.4g} rad, more than the path's period "
+            f"{period:.4g}: they cannot all keep d_opt"
+        )
+    for m in msgs:
+        warnings.warn(m, PlatoonWarning, stacklevel=3)
+    return msgs
+
+
+def _build(scenario: Scenario, integrator: str) -> Any:
+    x0, w0 = scenario.initial_state
+    c, s = scenario.control, scenario.spacing
+    return _core.Simulation(
+        scenario.path.core,
+        np.ascontiguousarray(x0, dtype=np.float64),
+        np.ascontiguousarray(w0, dtype=np.float64),
+        w_star0=scenario.target.w0,
+        dt=scenario.dt,
+        integrator=integrator,
+        k=np.asarray(c.k_per_axis(scenario.dim), dtype=np.float64),
+        speed=c.speed,
+        kw=c.kw,
+        D=c.D,
+        C=None if c.C == "auto" else float(c.C),
+        d_opt=s.d_opt,
+        repulsion=c.repulsion,
+        r=s.r,
+        r_top=s.r_top,
+        R=s.R,
+        alpha_max=c.alpha_max,
+    )
+
+
+def simulate(
+    scenario: Scenario,
+    *,
+    steps: int | None = None,
+    integrator: str | None = None,
+    progress: bool | None = None,
+) -> Trajectory:
+    """Runs ``scenario`` and returns its :class:`Trajectory`.
+
+    ``steps`` and ``integrator`` override the scenario's. ``progress``: True or False forces the
+    progress bar on or off; None shows it for long runs. Ctrl-C stops between chunks and raises
+    :class:`SimulationInterrupted`, whose ``trajectory`` holds every row computed so far.
+
+    >>> import platoon
+    >>> traj = platoon.simulate(platoon.load_scenario("reference-circle-2"), steps=10)
+    >>> traj.x.shape, traj.w.shape
+    ((11, 2, 2), (11, 2))
+    """
+    changes: dict[str, Any] = {}
+    if steps is not None:
+        changes["steps"] = steps
+    if integrator is not None:
+        changes["integrator"] = integrator
+    if changes:
+        scenario = scenario.with_(**changes)
+    check_scenario(scenario)
+    sim = _build(scenario, scenario.integrator)
+    n, total, every = scenario.n_robots, scenario.steps, scenario.record_every
+    chunk = max(every, (CHUNK_ROBOT_STEPS // max(n, 1)) // every * every)
+    show = progress if progress is not None else n * total >= PROGRESS_ROBOT_STEPS
+    parts: list[dict[str, np.ndarray]] = []
+    bar = tqdm(total=total, unit="step", disable=not show, leave=False, desc=scenario.name)
+    try:
+        done = 0
+        while done < total:
+            todo = min(chunk, total - done)
+            parts.append(sim.advance(todo, every))
+            done += todo
+            bar.update(todo)
+    except KeyboardInterrupt:
+        parts.append(sim.snapshot())
+        raise SimulationInterrupted(_assemble(scenario, sim, parts, complete=False)) from None
+    finally:
+        bar.close()
+    parts.append(sim.snapshot())
+    return _assemble(scenario, sim, parts, complete=True)
+
+
+def _assemble(
+    scenario: Scenario, sim: Any, parts: list[dict[str, np.ndarray]], *, complete: bool
+) -> Trajectory:
+    arrays = {
+        name: parts[0][name] if len(parts) == 1 else np.concatenate([p[name] for p in parts])
+        for name in ARRAYS
+    }
+    return Trajectory(
+        scenario=scenario, coordination_gain=sim.coordination_gain, complete=complete, **arrays
+    )

@@ -1,0 +1,105 @@
+"""The result of a run: recorded arrays plus the scenario that made them."""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import Scenario
+from .errors import ConfigError
+
+ARRAYS = ("t", "x", "w", "w_star", "repulsion", "path_error")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Recorded states of a run; row 0 is the initial state, the last row the final one.
+
+    Arrays: ``t`` (S,) s; ``x`` (S, N, n) m; ``w`` (S, N) rad; ``w_star`` (S,) rad;
+    ``repulsion`` (S, N), the term Kw D mu_i at that state; ``path_error`` (S, N, n),
+    x - f(w), m. ``coordination_gain`` is the C in use. ``complete`` is False for a run that was
+    interrupted (its rows stop at the last finished chunk).
+    """
+
+    scenario: Scenario
+    t: np.ndarray
+    x: np.ndarray
+    w: np.ndarray
+    w_star: np.ndarray
+    repulsion: np.ndarray
+    path_error: np.ndarray
+    coordination_gain: float
+    complete: bool = True
+
+    @property
+    def n_robots(self) -> int:
+        """Number of robots N."""
+        return int(self.w.shape[1])
+
+    @property
+    def dim(self) -> int:
+        """Dimension n of the path's space."""
+        return int(self.x.shape[2])
+
+    @property
+    def period(self) -> float | None:
+        """Period of the path's w (closed paths), None for an open path."""
+        return self.scenario.path.period
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def save(self, directory: str | Path) -> Path:
+        """Writes ``trajectory.npz`` (the arrays, same names) and ``scenario.toml`` (resolved:
+        C and R written out) into ``directory``; returns the directory."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        arrays = {name: getattr(self, name) for name in ARRAYS}
+        tmp = d / "trajectory.npz.part"
+        with tmp.open("wb") as fh:
+            np.savez(
+                fh,
+                **arrays,
+                coordination_gain=np.float64(self.coordination_gain),
+                complete=np.bool_(self.complete),
+            )
+        tmp.replace(d / "trajectory.npz")
+        (d / "scenario.toml").write_text(self.scenario.to_toml(resolved=True), encoding="utf-8")
+        return d
+
+    def to_csv(self, directory: str | Path) -> list[Path]:
+        """One CSV per robot in the reference's log format: no header, one row per state,
+        columns x, y[, z], w, w*, phi_1, phi_2[, phi_3], six significant digits."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        out = []
+        for i in range(self.n_robots):
+            cols = np.column_stack([self.x[:, i, :], self.w[:, i], self.w_star, self.path_error[:, i, :]])
+            p = d / f"robot{i}.csv"
+            np.savetxt(p, cols, fmt="%.6g", delimiter=",")
+            out.append(p)
+        return out
+
+
+def load_trajectory(directory: str | Path) -> Trajectory:
+    """Loads a run saved by :meth:`Trajectory.save` (or by ``platoon run``)."""
+    d = Path(directory)
+    npz, toml = d / "trajectory.npz", d / "scenario.toml"
+    for p in (npz, toml):
+        if not p.is_file():
+            raise ConfigError(str(d), f"not a platoon run directory: {p.name} is missing")
+    scenario = Scenario.from_toml(toml.read_text(encoding="utf-8"), source=str(toml))
+    try:
+        with np.load(npz) as data:
+            missing = [a for a in ARRAYS if a not in data]
+            if missing:
+                raise ConfigError(str(npz), f"missing arrays: {', '.join(missing)}")
+            arrays = {a: data[a] for a in ARRAYS}
+            c = float(data["coordination_gain"]) if "coordination_gain" in data else float("nan")
+            complete = bool(data["complete"]) if "complete" in data else True
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise ConfigError(str(npz), f"cannot read: {e}") from None
+    return Trajectory(scenario=scenario, coordination_gain=c, complete=complete, **arrays)
