@@ -1,0 +1,130 @@
+"""The ``platoon`` command: run scenarios, list the built-ins, show a saved run."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+from .config import builtin_scenarios, load_scenario
+from .errors import ConfigError, PlatoonError, SimulationError, SimulationInterrupted
+from .metrics import summary
+from .trajectory import Trajectory, load_trajectory
+
+DEFAULT_SCENARIO = "reference-circle-3"
+
+
+def _warn(message, category, filename, lineno, file=None, line=None) -> None:  # type: ignore[no-untyped-def]
+    print(f"platoon: warning: {message}", file=sys.stderr)
+
+
+def _write_outputs(traj: Trajectory, out: Path, plots: bool) -> list[Path]:
+    traj.save(out)
+    written = [out / "trajectory.npz", out / "scenario.toml", *traj.to_csv(out)]
+    if plots:
+        from .plot import save_figures
+
+        written += save_figures(traj, out)
+    return written
+
+
+def _run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    if args.steps is not None:
+        scenario = scenario.with_(steps=args.steps)
+    if args.integrator is not None:
+        scenario = scenario.with_(integrator=args.integrator)
+    out = Path(args.out) if args.out else Path("platoon-out") / scenario.name
+    rows = scenario.steps // scenario.record_every + 2
+    est = rows * scenario.n_robots * (2 * scenario.dim + 2) * 8
+    print(
+        f"platoon: {scenario.name}: {scenario.n_robots} robots, {scenario.steps} steps of "
+        f"{scenario.dt:g} s ({scenario.integrator}); writing about {est / 1e6:.1f} MB to {out}",
+        file=sys.stderr,
+    )
+    progress = None if args.progress is None else args.progress
+    start = time.perf_counter()
+    try:
+        from .simulate import simulate
+
+        traj = simulate(scenario, progress=progress)
+    except SimulationInterrupted as stop:
+        _write_outputs(stop.trajectory, out, plots=False)
+        print(
+            f"platoon: interrupted after {len(stop.trajectory) - 1} recorded steps; "
+            f"saved to {out} (load with platoon.load_trajectory)",
+            file=sys.stderr,
+        )
+        return 130
+    elapsed = time.perf_counter() - start
+    written = _write_outputs(traj, out, plots=not args.no_plots)
+    print(summary(traj))
+    print(f"simulated in {elapsed:.3f} s; wrote {len(written)} files to {out}:")
+    for p in written:
+        print(f"  {p.name}")
+    return 0
+
+
+def _scenarios(_: argparse.Namespace) -> int:
+    for name in builtin_scenarios():
+        sc = load_scenario(name)
+        print(f"{name:28s} {sc.n_robots:3d} robots  {sc.path.type:15s} {sc.description}")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    traj = load_trajectory(args.dir)
+    print(f"{traj.scenario.name}: {traj.scenario.description}")
+    print(summary(traj))
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``platoon`` command."""
+    p = argparse.ArgumentParser(prog="platoon", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a scenario file or built-in, save arrays, CSVs, figures")
+    run.add_argument(
+        "scenario",
+        nargs="?",
+        default=DEFAULT_SCENARIO,
+        help=f"a TOML file or a built-in name (default: {DEFAULT_SCENARIO})",
+    )
+    run.add_argument("--out", help="output directory (default: platoon-out/NAME)")
+    run.add_argument("--steps", type=int, help="override the number of steps")
+    run.add_argument("--integrator", choices=["euler", "rk4"], help="override the integrator")
+    run.add_argument("--no-plots", action="store_true", help="skip the figures")
+    bar = run.add_mutually_exclusive_group()
+    bar.add_argument("--progress", dest="progress", action="store_true", default=None)
+    bar.add_argument("--no-progress", dest="progress", action="store_false")
+    run.set_defaults(func=_run)
+    sc = sub.add_parser("scenarios", help="list the built-in scenarios")
+    sc.set_defaults(func=_scenarios)
+    show = sub.add_parser("show", help="print the summary of a saved run")
+    show.add_argument("dir", help="a directory written by `platoon run`")
+    show.set_defaults(func=_show)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status (2 for bad input, 1 for a failed run)."""
+    args = parser().parse_args(argv)
+    warnings.showwarning = _warn
+    try:
+        return int(args.func(args))
+    except ConfigError as e:
+        print(f"platoon: error: {e}", file=sys.stderr)
+        return 2
+    except SimulationError as e:
+        print(f"platoon: run failed: {e}", file=sys.stderr)
+        return 1
+    except PlatoonError as e:
+        print(f"platoon: error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
