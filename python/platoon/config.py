@@ -34,8 +34,9 @@ REPULSIONS = ("bounded", "paper")
 
 
 def _suggest(name: str, allowed: Sequence[str]) -> str:
-    close = difflib.get_close_matches(name, list(allowed), n=1, cutoff=0.6)
-    return f"; did you mean '{close[0]}'?" if close else ""
+    lowered = {a.lower(): a for a in allowed}
+    close = difflib.get_close_matches(name.lower(), list(lowered), n=1, cutoff=0.6)
+    return f"; did you mean '{lowered[close[0]]}'?" if close else ""
 
 
 def _number(field_: str, value: Any) -> float:
@@ -321,13 +322,17 @@ class Spacing:
         object.__setattr__(self, "r_top", r_top)
         object.__setattr__(self, "R", big_r)
         if r_top >= r:
-            raise ConfigError("spacing.r_top", f"must be < r = {r:.6g}, got {r_top:.6g}")
+            raise ConfigError("spacing.r_top", f"must be < r = {_rad(r)}, got {_rad(r_top)}")
         if r >= big_r:
-            raise ConfigError("spacing.r", f"must be < R = {big_r:.6g}, got {r:.6g}")
+            raise ConfigError("spacing.r", f"must be < R = {_rad(big_r)}, got {_rad(r)}")
         if not r < d < big_r:
             raise ConfigError(
-                "spacing.d_opt", f"must lie in (r, R) = ({r:.6g}, {big_r:.6g}), got {d:.6g}"
+                "spacing.d_opt", f"must lie in (r, R) = ({_rad(r)}, {_rad(big_r)}), got {_rad(d)}"
             )
+
+
+def _rad(v: float) -> str:
+    return f"{v:.6g} rad ({math.degrees(v):.4g} deg)"
 
 
 @dataclass(frozen=True)
