@@ -1,7 +1,7 @@
 //! The DGVF law: the velocity of every robot and of its virtual coordinate.
 
 use crate::math::{wrapped_diff, Real, Vector};
-use crate::neighbors::repulsion_sums;
+use crate::neighbors::repulsion_sums_sorted;
 use crate::path::Path;
 use crate::repulsion::Repulsion;
 use std::sync::Arc;
@@ -32,6 +32,8 @@ pub struct Velocities<const D: usize> {
     pub repulsion: Vec<Real>,
     /// Path error phi_i = x_i - f(w_i).
     pub phi: Vec<Vector<D>>,
+    /// Robots sorted by w at the last evaluation, repaired at the next.
+    pub order: Vec<usize>,
 }
 
 impl<const D: usize> Velocities<D> {
@@ -42,6 +44,7 @@ impl<const D: usize> Velocities<D> {
             uw: vec![0.0; n],
             repulsion: vec![0.0; n],
             phi: vec![Vector::<D>::zeros(); n],
+            order: Vec::new(),
         }
     }
 }
@@ -69,7 +72,7 @@ impl<const D: usize> Field<D> {
     pub fn velocities(&self, x: &[Vector<D>], w: &[Real], w_star: Real, out: &mut Velocities<D>) {
         let g = &self.gains;
         let period = self.period();
-        repulsion_sums(w, period, &self.repulsion, &mut out.repulsion);
+        repulsion_sums_sorted(w, period, &self.repulsion, &mut out.order, &mut out.repulsion);
         let rep_scale = g.kw * g.d;
         let att_scale = g.c * g.kw;
         for i in 0..w.len() {

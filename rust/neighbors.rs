@@ -38,6 +38,89 @@ pub fn repulsion_sums(w: &[Real], period: Option<Real>, rep: &Repulsion, mu: &mu
     }
 }
 
+/// Platoons up to this size sum over all pairs (cheaper than sorting, and the reference's
+/// summation order); larger ones walk the sorted order.
+pub const BRUTE_FORCE_MAX: usize = 32;
+
+/// Writes mu_i for every robot into `mu`, visiting only the robots within R of each one.
+///
+/// `order` holds the robots sorted by w from the previous call (any permutation, or empty):
+/// it is repaired by insertion sort, which costs O(N) once a platoon has formed, and rebuilt
+/// by a full sort when the order is scrambled. Results equal [`repulsion_sums`] up to the
+/// order of summation.
+pub fn repulsion_sums_sorted(
+    w: &[Real],
+    period: Option<Real>,
+    rep: &Repulsion,
+    order: &mut Vec<usize>,
+    mu: &mut [Real],
+) {
+    let n = w.len();
+    let big_r = rep.big_r;
+    if n <= BRUTE_FORCE_MAX || period.is_some_and(|p| 2.0 * big_r >= p) {
+        repulsion_sums(w, period, rep, mu);
+        return;
+    }
+    sort_by_w(w, order);
+    mu.iter_mut().for_each(|m| *m = 0.0);
+    let wrapped = |a: usize| a % n;
+    for p in 0..n {
+        let i = order[p];
+        let wi = w[i];
+        // Forward: robots ahead in sorted order (around the circle on closed paths).
+        for step in 1..n {
+            let q = p + step;
+            let (k, ahead) = match period {
+                Some(per) => {
+                    let k = order[wrapped(q)];
+                    (k, w[k] - wi + if q >= n { per } else { 0.0 })
+                }
+                None if q < n => (order[q], w[order[q]] - wi),
+                None => break,
+            };
+            if ahead > big_r {
+                break;
+            }
+            let d = wrapped_diff(wi, w[k], period);
+            let a = rep.alpha(d.abs());
+            if a != 0.0 {
+                mu[i] += a * direction(d, i, k);
+                mu[k] += a * direction(-d, k, i);
+            }
+        }
+    }
+}
+
+/// Sorts `order` (robot indices) by w, ties by index; repairs a nearly sorted order in O(N).
+fn sort_by_w(w: &[Real], order: &mut Vec<usize>) {
+    let n = w.len();
+    let key = |i: usize| (w[i], i);
+    let less = |a: usize, b: usize| {
+        let (ka, kb) = (key(a), key(b));
+        ka.0 < kb.0 || (ka.0 == kb.0 && ka.1 < kb.1)
+    };
+    if order.len() != n {
+        *order = (0..n).collect();
+        order.sort_unstable_by(|&a, &b| w[a].total_cmp(&w[b]).then(a.cmp(&b)));
+        return;
+    }
+    // Insertion sort with a budget: a formed platoon needs a few swaps per step at most.
+    let budget = 4 * n;
+    let mut moves = 0usize;
+    for j in 1..n {
+        let mut m = j;
+        while m > 0 && less(order[m], order[m - 1]) {
+            order.swap(m, m - 1);
+            m -= 1;
+            moves += 1;
+        }
+        if moves > budget {
+            order.sort_unstable_by(|&a, &b| w[a].total_cmp(&w[b]).then(a.cmp(&b)));
+            return;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -61,5 +144,49 @@ mod tests {
         repulsion_sums(&[0.0, 0.3, 0.6], Some(TAU), &rep, &mut mu3);
         let a = rep.alpha(0.3);
         assert!((mu3[0] + a).abs() < 1e-15 && mu3[1].abs() < 1e-15 && (mu3[2] - a).abs() < 1e-15);
+    }
+
+    /// A tiny deterministic generator, so the test needs no dependency.
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn sorted_walk_equals_brute_force() {
+        let mut seed = 42u64;
+        for (case, period) in [Some(TAU), None, Some(TAU), None, Some(3.0)].into_iter().enumerate() {
+            for &n in &[33usize, 64, 500] {
+                let rep = Repulsion::new(RepulsionKind::Bounded, 0.02, 0.005, 0.05, 10.0).unwrap();
+                let span = period.unwrap_or(4.0);
+                let mut w: Vec<f64> = (0..n).map(|_| (lcg(&mut seed) - 0.5) * span).collect();
+                // Exact ties, and pairs straddling the seam of a closed path.
+                w[1] = w[0];
+                w[5] = w[4];
+                w[6] = w[4];
+                if let Some(p) = period {
+                    w[10] = p / 2.0 - 0.001;
+                    w[11] = -p / 2.0 + 0.001;
+                    w[12] = -p / 2.0;
+                }
+                let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+                repulsion_sums(&w, period, &rep, &mut a);
+                let mut order = Vec::new();
+                repulsion_sums_sorted(&w, period, &rep, &mut order, &mut b);
+                for i in 0..n {
+                    assert!((a[i] - b[i]).abs() < 1e-12, "case {case} n {n} robot {i}: {} vs {}", a[i], b[i]);
+                }
+                // Repairing a stale order gives the same sums.
+                for wi in w.iter_mut() {
+                    *wi += (lcg(&mut seed) - 0.5) * 0.01;
+                }
+                repulsion_sums(&w, period, &rep, &mut a);
+                repulsion_sums_sorted(&w, period, &rep, &mut order, &mut b);
+                for i in 0..n {
+                    assert!((a[i] - b[i]).abs() < 1e-12);
+                }
+                assert!(order.windows(2).all(|p| w[p[0]] <= w[p[1]]));
+            }
+        }
     }
 }

@@ -80,7 +80,18 @@ class Summary:
         return asdict(self)
 
     def __str__(self) -> str:
-        gaps = ", ".join(f"{np.degrees(g):.3f}" for g in self.final_gaps) or "-"
+        g = np.degrees(np.asarray(self.final_gaps))
+        if g.size == 0:
+            gaps = "-"
+        elif g.size <= 8:
+            gaps = ", ".join(f"{v:.3f}" for v in g)
+        else:
+            gaps = f"{g.size} gaps, min {g.min():.4g} / mean {g.mean():.4g} / max {g.max():.4g}"
+        order = (
+            " -> ".join(map(str, self.final_order))
+            if len(self.final_order) <= 12
+            else f"{len(self.final_order)} robots, starting {self.final_order[0]}"
+        )
         conv = f"{self.converged_at:.2f} s" if self.converged_at is not None else "not within the run"
         lines = [
             f"robots              {self.robots}",
@@ -90,7 +101,7 @@ class Summary:
             f"neighbour gaps      {gaps} deg (d_opt {np.degrees(self.d_opt):.3f} deg, "
             f"max error {np.degrees(self.max_gap_error):.3e} deg)",
             f"order               {'settled' if self.order_settled else 'still changing'}: "
-            f"{' -> '.join(map(str, self.final_order))}",
+            f"{order}",
             f"converged           {conv} (path < {self.tolerance_path:g} m, gaps within "
             f"{np.degrees(self.tolerance_gap):g} deg)",
             f"rate of w           {self.w_rate:+.4f} rad/s (target s = {self.speed:+.4f})",

@@ -1,0 +1,340 @@
+"""The thesis' figures of a run: paths, repulsion, neighbour gaps and path error.
+
+Every function returns a standalone :class:`matplotlib.figure.Figure` drawn with the Agg
+canvas; nothing goes through pyplot, so no global state changes and no figures are left open.
+Long runs are thinned to at most :data:`MAX_POINTS` points per line (uniform stride, the last
+row always kept) and runs with many robots show at most :data:`MAX_ROBOT_LINES` robots' lines.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
+from matplotlib.figure import Figure
+from matplotlib.gridspec import GridSpec
+from matplotlib.lines import Line2D
+
+from .metrics import nearest_gap
+from .trajectory import Trajectory
+
+#: Most points drawn per line; longer runs are thinned with a uniform stride.
+MAX_POINTS = 5000
+#: Most robots drawn as separate lines; larger platoons show an evenly chosen subset.
+MAX_ROBOT_LINES = 50
+#: Up to this many robots get a per-robot legend; more are coloured by a colormap instead.
+MAX_LEGEND_ROBOTS = 12
+#: Points on the dashed desired path.
+PATH_SAMPLES = 4001
+#: Resolution of the PNG files written by :func:`save_figures`.
+DPI = 120
+
+_AXIS_NAMES = ("x", "y", "z")
+_CMAP = "viridis"
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def thin_rows(rows: int, max_points: int = MAX_POINTS) -> np.ndarray:
+    """Indices of at most ``max_points`` rows out of ``rows``: a uniform stride from row 0,
+    with the last row always included."""
+    if rows <= max_points:
+        return np.arange(rows)
+    if max_points < 2:
+        return np.array([rows - 1])
+    step = math.ceil((rows - 1) / (max_points - 2))
+    idx = np.arange(0, rows, step)
+    if idx[-1] != rows - 1:
+        idx = np.append(idx, rows - 1)
+    return idx
+
+
+def pick_robots(n: int, max_robots: int = MAX_ROBOT_LINES) -> np.ndarray:
+    """Indices of at most ``max_robots`` robots out of ``n``, evenly spread (first and last kept)."""
+    if n <= max_robots:
+        return np.arange(n)
+    return np.unique(np.round(np.linspace(0, n - 1, max_robots)).astype(int))
+
+
+def _colors(n: int) -> list[Any]:
+    """One colour per robot: qualitative for a legend, a colormap for many robots."""
+    from matplotlib import colormaps
+
+    if n <= 10:
+        cmap = colormaps["tab10"]
+        return [cmap(i) for i in range(n)]
+    if n <= MAX_LEGEND_ROBOTS:
+        cmap = colormaps["Paired"]
+        return [cmap(i) for i in range(n)]
+    cmap = colormaps[_CMAP]
+    return [cmap(i / (n - 1)) for i in range(n)]
+
+
+def _new_figure(figsize: tuple[float, float]) -> Figure:
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _title(traj: Trajectory, what: str, shown: int | None = None, lines: bool = False) -> str:
+    title = f"{traj.scenario.name}: {what}"
+    notes = []
+    if shown is not None and shown < traj.n_robots:
+        notes.append(f"{'lines of ' if lines else ''}{shown} of {traj.n_robots} robots shown")
+    if not traj.complete:
+        notes.append("interrupted run")
+    return title + (f" ({'; '.join(notes)})" if notes else "")
+
+
+def _finish(
+    fig: Figure,
+    traj: Trajectory,
+    what: str,
+    shown: int | None,
+    legend_axes: Axes | None,
+    colorbar_axes: Axes | Sequence[Axes] | None = None,
+    cax: Axes | None = None,
+    colorbar_location: str = "right",
+    lines: bool = False,
+) -> Figure:
+    """Title, the per-robot legend (few robots) or a colorbar of robot index (many), layout."""
+    fig.suptitle(_title(traj, what, shown, lines))
+    many = traj.n_robots > MAX_LEGEND_ROBOTS
+    if many and (cax is not None or colorbar_axes is not None):
+        sm = ScalarMappable(norm=Normalize(0, traj.n_robots - 1), cmap=_CMAP)
+        if cax is not None:
+            fig.colorbar(sm, cax=cax, label="robot index")
+        else:
+            fig.colorbar(
+                sm,
+                ax=colorbar_axes,
+                label="robot index",
+                location=colorbar_location,
+                fraction=0.05,
+                pad=0.1 if colorbar_location == "bottom" else 0.02,
+            )
+    if legend_axes is not None:
+        handles, _ = legend_axes.get_legend_handles_labels()
+        if handles:
+            legend_axes.legend(
+                loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", borderaxespad=0.0
+            )
+    fig.tight_layout()
+    return fig
+
+
+def _robot_label(traj: Trajectory, i: int) -> str | None:
+    return f"robot {i}" if traj.n_robots <= MAX_LEGEND_ROBOTS else None
+
+
+def _desired_path(traj: Trajectory) -> np.ndarray:
+    """The desired path f(w), (PATH_SAMPLES, dim): one period of a closed path, or the w range
+    the robots visited plus a 10% margin on an open one."""
+    period = traj.period
+    if period is not None:
+        w = np.linspace(-period / 2, period / 2, PATH_SAMPLES)
+    else:
+        finite = traj.w[np.isfinite(traj.w)]
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
+        margin = 0.1 * (hi - lo) if hi > lo else 1.0
+        w = np.linspace(lo - margin, hi + margin, PATH_SAMPLES)
+    return traj.scenario.path.eval(w)[0]
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def paths_figure(traj: Trajectory) -> Figure:
+    """The robots' paths (start: open circle, end: filled dot) over the dashed desired path;
+    3-D axes for a 3-D path."""
+    dim, n = traj.dim, traj.n_robots
+    three_d = dim == 3
+    fig = _new_figure((8.0, 6.5) if three_d else (8.0, 6.0))
+    ax: Any = fig.add_subplot(projection="3d") if three_d else fig.add_subplot()
+    colors = _colors(n)
+    rows = thin_rows(len(traj))
+    robots = pick_robots(n)
+
+    f = _desired_path(traj)
+    for i in robots:
+        ax.plot(*traj.x[rows, i, :].T, color=colors[i], linewidth=1.0, label=_robot_label(traj, i))
+    # Drawn after (over) the robots' lines so that it stays visible once they have converged.
+    ax.plot(*f.T, color="black", linestyle="--", linewidth=1.0, label="desired path", zorder=2.5)
+    # Start and end of every robot (all of them, even when only a subset's lines are drawn).
+    start, end = traj.x[0], traj.x[-1]
+    size = 36 if n <= MAX_ROBOT_LINES else 10
+    ax.scatter(*start.T, facecolors="none", edgecolors=colors, marker="o", s=size, zorder=3)
+    ax.scatter(*end.T, c=colors, marker="o", s=size, edgecolors="black", linewidths=0.4, zorder=4)
+    # Legend entries for the markers (proxies, not drawn on the axes).
+    proxies = [
+        Line2D([], [], linestyle="none", marker="o", markerfacecolor="none",
+               markeredgecolor="gray", label="start"),
+        Line2D([], [], linestyle="none", marker="o", markerfacecolor="gray",
+               markeredgecolor="black", label="end"),
+    ]  # fmt: skip
+    handles, labels = ax.get_legend_handles_labels()
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    if three_d:
+        ax.set_zlabel("z [m]")
+    ax.set_aspect("equal", adjustable="datalim" if not three_d else "box")
+    ax.grid(True, alpha=0.3)
+    # Outside on the right in 2-D; tight_layout ignores 3-D axes' outside artists, so there
+    # the legend goes into the axes' empty upper-left corner.
+    ax.legend(
+        handles=[handles[-1], *handles[:-1], *proxies],
+        loc="upper left",
+        bbox_to_anchor=(0.0, 1.0) if three_d else (1.02, 1.0),
+        fontsize="small",
+        borderaxespad=0.0,
+    )
+    return _finish(
+        fig,
+        traj,
+        "robots' paths",
+        len(robots),
+        None,
+        colorbar_axes=ax,
+        colorbar_location="bottom",
+        lines=True,
+    )
+
+
+def repulsion_figure(traj: Trajectory) -> Figure:
+    """The repulsion term Kw D mu_i of each robot over time."""
+    n = traj.n_robots
+    fig = _new_figure((9.0, 4.5))
+    ax = fig.add_subplot()
+    colors = _colors(n)
+    rows = thin_rows(len(traj))
+    robots = pick_robots(n)
+    t = traj.t[rows]
+    for i in robots:
+        ax.plot(t, traj.repulsion[rows, i], color=colors[i], linewidth=1.0,
+                label=_robot_label(traj, i))  # fmt: skip
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("repulsion Kw D mu [rad/s]")
+    ax.grid(True, alpha=0.3)
+    return _finish(fig, traj, "repulsion", len(robots), ax, colorbar_axes=ax)
+
+
+def _nearest_gap_rows(w: np.ndarray, period: float | None, robots: np.ndarray) -> np.ndarray:
+    """:func:`metrics.nearest_gap` of the given rows of ``w`` (S, N), for ``robots`` only.
+
+    Small platoons go through ``nearest_gap`` in row blocks (its memory is S N^2); large ones
+    use the equivalent sort: a robot's nearest neighbour is next to it in sorted order of w.
+    """
+    s, n = w.shape
+    if n < 2:
+        return np.full((s, robots.size), np.nan)
+    if n <= 64:
+        block = max(1, 2_000_000 // (n * n))
+        parts = [nearest_gap(w[a : a + block], period) for a in range(0, s, block)]
+        return np.concatenate(parts)[:, robots]
+    ww = np.mod(w, period) if period is not None else w
+    order = np.argsort(ww, axis=1, kind="stable")
+    srt = np.take_along_axis(ww, order, axis=1)
+    diff = np.diff(srt, axis=1)  # (S, N-1): gap after sorted position k
+    if period is not None:
+        wrap = srt[:, :1] + period - srt[:, -1:]
+        after = np.concatenate([diff, wrap], axis=1)
+        before = np.roll(after, 1, axis=1)
+    else:
+        inf = np.full((s, 1), np.inf)
+        after = np.concatenate([diff, inf], axis=1)
+        before = np.concatenate([inf, diff], axis=1)
+    near_sorted = np.minimum(after, before)
+    out = np.empty_like(near_sorted)
+    np.put_along_axis(out, order, near_sorted, axis=1)
+    return out[:, robots]
+
+
+def gaps_figure(traj: Trajectory) -> Figure:
+    """Each robot's distance in w to its nearest neighbour over time, in degrees, against
+    d_opt (dashed) and the neighbourhood radius R (dotted)."""
+    n = traj.n_robots
+    fig = _new_figure((9.0, 4.5))
+    ax = fig.add_subplot()
+    if n < 2:
+        ax.text(0.5, 0.5, "one robot: no neighbours", ha="center", va="center",
+                transform=ax.transAxes, fontsize="large")  # fmt: skip
+        ax.set_axis_off()
+        return _finish(fig, traj, "nearest-neighbour gaps", None, None)
+    colors = _colors(n)
+    rows = thin_rows(len(traj))
+    robots = pick_robots(n)
+    t = traj.t[rows]
+    gaps = np.degrees(_nearest_gap_rows(traj.w[rows], traj.period, robots))
+    for k, i in enumerate(robots):
+        ax.plot(t, gaps[:, k], color=colors[i], linewidth=1.0, label=_robot_label(traj, i))
+    sp = traj.scenario.spacing
+    ax.axhline(np.degrees(sp.d_opt), color="black", linestyle="--", linewidth=1.2, label="d_opt")
+    if sp.R is not None:
+        ax.axhline(np.degrees(sp.R), color="gray", linestyle=":", linewidth=1.5, label="R")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("nearest-neighbour gap in w [deg]")
+    ax.grid(True, alpha=0.3)
+    return _finish(fig, traj, "nearest-neighbour gaps", len(robots), ax, colorbar_axes=ax)
+
+
+def path_error_figure(traj: Trajectory) -> Figure:
+    """The path error x - f(w) per axis over time: one subplot per axis, shared time axis."""
+    n, dim = traj.n_robots, traj.dim
+    many = n > MAX_LEGEND_ROBOTS
+    fig = _new_figure((9.0, 2.4 * dim + 1.0))
+    if many:
+        gs = GridSpec(dim, 2, figure=fig, width_ratios=(40, 1))
+        cax = fig.add_subplot(gs[:, 1])
+    else:
+        gs = GridSpec(dim, 1, figure=fig)
+        cax = None
+    axes: list[Axes] = []
+    for j in range(dim):
+        axes.append(fig.add_subplot(gs[j, 0], sharex=axes[0] if axes else None))
+    colors = _colors(n)
+    rows = thin_rows(len(traj))
+    robots = pick_robots(n)
+    t = traj.t[rows]
+    for j, ax in enumerate(axes):
+        for i in robots:
+            ax.plot(t, traj.path_error[rows, i, j], color=colors[i], linewidth=1.0,
+                    label=_robot_label(traj, i) if j == 0 else None)  # fmt: skip
+        ax.set_ylabel(f"error in {_AXIS_NAMES[j]} [m]")
+        ax.grid(True, alpha=0.3)
+        if j < dim - 1:
+            ax.tick_params(labelbottom=False)
+    axes[-1].set_xlabel("time [s]")
+    return _finish(fig, traj, "path error", len(robots), axes[0], cax=cax)
+
+
+FIGURES: dict[str, Callable[[Trajectory], Figure]] = {
+    "paths": paths_figure,
+    "repulsion": repulsion_figure,
+    "gaps": gaps_figure,
+    "path_error": path_error_figure,
+}
+
+
+def save_figures(traj: Trajectory, directory: str | Path) -> list[Path]:
+    """Writes ``paths.png``, ``repulsion.png``, ``gaps.png`` and ``path_error.png`` into
+    ``directory`` (created if needed); returns their paths."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    out = []
+    for name, make in FIGURES.items():
+        fig = make(traj)
+        try:
+            p = d / f"{name}.png"
+            fig.savefig(p, dpi=DPI)
+            out.append(p)
+        finally:
+            fig.clear()
+    return out

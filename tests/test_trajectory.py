@@ -1,0 +1,131 @@
+"""Saving, loading, exporting and interrupting runs."""
+
+from __future__ import annotations
+
+import importlib
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import platoon
+
+
+def test_save_and_load_round_trip(tmp_path):
+    traj = platoon.simulate(platoon.load_scenario("knot-3d"), steps=300)
+    traj.save(tmp_path / "run")
+    back = platoon.load_trajectory(tmp_path / "run")
+    for name in ("t", "x", "w", "w_star", "repulsion", "path_error"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(traj, name))
+    assert back.coordination_gain == traj.coordination_gain
+    assert back.complete
+    assert back.scenario.control.C == pytest.approx(traj.coordination_gain)  # resolved on disk
+    # The resolved scenario re-runs to the same arrays, bit for bit.
+    again = platoon.simulate(back.scenario)
+    np.testing.assert_array_equal(again.x, traj.x)
+
+
+def test_shapes_follow_the_contract():
+    sc = platoon.load_scenario("circle-11").with_(steps=95, record_every=10)
+    traj = platoon.simulate(sc)
+    rows = 11  # steps 0, 10, ..., 90 and the final state 95
+    assert traj.t.shape == (rows,) and traj.w_star.shape == (rows,)
+    assert traj.x.shape == (rows, 11, 2) and traj.path_error.shape == (rows, 11, 2)
+    assert traj.w.shape == (rows, 11) and traj.repulsion.shape == (rows, 11)
+    np.testing.assert_allclose(traj.t, [*np.arange(0, 91, 10) * sc.dt, 95 * sc.dt])
+    # Row 0 is the initial state; path_error is x - f(w) at every row.
+    x0, w0 = sc.initial_state
+    np.testing.assert_array_equal(traj.x[0], x0)
+    f = sc.path.eval(traj.w.ravel())[0].reshape(traj.x.shape)
+    np.testing.assert_allclose(traj.path_error, traj.x - f, atol=1e-12)
+    # Recording every 10th state gives the same states as recording all of them.
+    full = platoon.simulate(sc.with_(record_every=1))
+    np.testing.assert_array_equal(traj.x[:-1], full.x[:-1:10][: rows - 1])
+    np.testing.assert_array_equal(traj.x[-1], full.x[-1])
+
+
+def test_chunked_runs_equal_one_chunk(monkeypatch):
+    simmod = importlib.import_module("platoon.simulate")
+
+    sc = platoon.load_scenario("reference-circle-3").with_(record_every=7)
+    whole = platoon.simulate(sc)
+    monkeypatch.setattr(simmod, "CHUNK_ROBOT_STEPS", 3 * 7 * 5)  # 5 recorded rows per chunk
+    pieces = platoon.simulate(sc)
+    for name in ("t", "x", "w", "w_star", "repulsion", "path_error"):
+        np.testing.assert_array_equal(getattr(pieces, name), getattr(whole, name))
+
+
+def test_non_finite_state_is_an_error_not_nan():
+    sc = platoon.Scenario(
+        name="domain",
+        path=platoon.Expression(x="sqrt(w)", y="log(w)"),  # leaves its domain at w <= 0
+        spacing=platoon.Spacing(d_opt=0.5, r=0.25, r_top=0.05),
+        robots=platoon.Robots(x=[[1.0, 0.0]], w=[0.3]),
+        control=platoon.Control(speed=-1.0),
+        steps=100,
+        integrator="rk4",
+    )
+    with pytest.raises(platoon.SimulationError, match="non-finite at step"):
+        platoon.simulate(sc)
+
+
+def test_ctrl_c_saves_what_was_computed(tmp_path):
+    n = 3000
+    d = 2 * math.pi / n
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(
+        f"""
+name = "long"
+steps = 1000000
+dt = 0.01
+integrator = "rk4"
+record_every = 100
+[path]
+type = "circle"
+radius = 2.0
+[control]
+k = 1.0
+speed = 0.5
+[spacing]
+d_opt = {0.9 * d!r}
+r = {0.5 * d!r}
+r_top = {0.1 * d!r}
+[robots]
+count = {n}
+layout = "on_path"
+"""
+    )
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "platoon.cli", "run", str(scenario), "--out", str(out), "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    traj = platoon.load_trajectory(out)
+    assert not traj.complete
+    assert 2 <= len(traj) < 10001
+    assert np.all(np.diff(traj.t) > 0)
+    assert traj.x.shape == (len(traj), n, 2)
+    assert np.all(np.isfinite(traj.x))
+    assert os.path.getsize(out / "trajectory.npz") > 0
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(platoon.ConfigError, match="trajectory.npz is missing"):
+        platoon.load_trajectory(tmp_path)
+    traj = platoon.simulate(platoon.load_scenario("reference-circle-2"), steps=5)
+    traj.save(tmp_path)
+    (tmp_path / "trajectory.npz").write_bytes(b"not a zip")
+    with pytest.raises(platoon.ConfigError, match="cannot read"):
+        platoon.load_trajectory(tmp_path)
