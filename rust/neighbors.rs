@@ -133,7 +133,7 @@ mod tests {
         let mut mu = vec![0.0; 2];
         repulsion_sums(&[1.0, 1.0], Some(TAU), &rep, &mut mu);
         assert_eq!(mu, vec![-1.0, 1.0]); // equal w: lower index pushed back
-        // Two robots straddling +-pi are 0.1 apart on the circle; the one at -pi + 0.05 is ahead.
+                                         // Two robots straddling +-pi are 0.1 apart on the circle; the one at -pi + 0.05 is ahead.
         repulsion_sums(&[PI - 0.05, -PI + 0.05], Some(TAU), &rep, &mut mu);
         assert_eq!(mu, vec![-1.0, 1.0]);
         // On an open path they are far apart.

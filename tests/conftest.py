@@ -14,5 +14,7 @@ REFERENCE = ROOT.parent / "shared" / "reference" / "tfg"
 def reference_dir() -> Path:
     """The reference logs and worlds; tests that need them skip, saying why, without them."""
     if not (REFERENCE / "circle2_robot0.csv").is_file():
-        pytest.skip(f"reference data not found at {REFERENCE} (the shared/ folder beside the clone)")
+        pytest.skip(
+            f"reference data not found at {REFERENCE} (the shared/ folder beside the clone)"
+        )
     return REFERENCE

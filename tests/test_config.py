@@ -7,9 +7,8 @@ import math
 import tomllib
 
 import numpy as np
-import pytest
-
 import platoon
+import pytest
 from platoon import ConfigError
 
 BASE = """
@@ -52,7 +51,7 @@ def base() -> dict:
 def test_base_is_valid_and_degrees_are_converted():
     sc = platoon.Scenario.from_dict(base())
     assert sc.spacing.d_opt == pytest.approx(math.radians(30))
-    assert sc.spacing.R == pytest.approx(1.5 * math.radians(30))
+    assert pytest.approx(1.5 * math.radians(30)) == sc.spacing.R
     assert sc.n_robots == 2 and sc.dim == 2
 
 
@@ -62,7 +61,7 @@ def test_builtins_round_trip_through_toml(name):
     again = platoon.Scenario.from_toml(sc.to_toml())
     assert again.to_dict() == sc.to_dict()
     resolved = platoon.Scenario.from_toml(sc.to_toml(resolved=True))
-    assert resolved.control.C == pytest.approx(sc.coordination_gain, rel=1e-15)
+    assert pytest.approx(sc.coordination_gain, rel=1e-15) == resolved.control.C
     assert resolved.spacing.R == sc.spacing.R
     x0, w0 = sc.initial_state
     np.testing.assert_array_equal(resolved.initial_state[0], x0)
@@ -149,7 +148,9 @@ def test_bad_input_names_the_field(key, value, field):
 def test_messages_state_the_allowed_range():
     d = base()
     d["spacing"]["r_top_deg"] = 20
-    with pytest.raises(ConfigError, match=r"must be < r = 0\.261799 rad \(15 deg\), got 0\.349066 rad \(20 deg\)"):
+    with pytest.raises(
+        ConfigError, match=r"must be < r = 0\.261799 rad \(15 deg\), got 0\.349066 rad \(20 deg\)"
+    ):
         platoon.Scenario.from_dict(d)
     d = base()
     d["spacing"]["d_opt_deg"] = 14
@@ -163,7 +164,12 @@ def test_messages_state_the_allowed_range():
 
 @pytest.mark.parametrize(
     ("key", "suggestion"),
-    [("stpes", "steps"), ("control.kww", "kw"), ("spacing.dopt", "d_opt"), ("robots.cont", "count")],
+    [
+        ("stpes", "steps"),
+        ("control.kww", "kw"),
+        ("spacing.dopt", "d_opt"),
+        ("robots.cont", "count"),
+    ],
 )
 def test_unknown_keys_suggest_the_right_one(key, suggestion):
     d = base()
@@ -224,10 +230,14 @@ def test_generated_layouts():
     even = platoon.Robots(count=8, layout="on_path").initial_state(path)
     np.testing.assert_allclose(np.diff(even[1]), 2 * math.pi / 8, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(even[0], axis=1), 2.0, atol=1e-12)
-    rnd = platoon.Robots(count=50, seed=4, layout="random", box=[[-1, 1], [2, 3]]).initial_state(path)
+    rnd = platoon.Robots(count=50, seed=4, layout="random", box=[[-1, 1], [2, 3]]).initial_state(
+        path
+    )
     assert rnd[0].shape == (50, 2)
     assert rnd[0][:, 0].min() >= -1 and rnd[0][:, 1].max() <= 3 and rnd[0][:, 1].min() >= 2
-    again = platoon.Robots(count=50, seed=4, layout="random", box=[[-1, 1], [2, 3]]).initial_state(path)
+    again = platoon.Robots(count=50, seed=4, layout="random", box=[[-1, 1], [2, 3]]).initial_state(
+        path
+    )
     np.testing.assert_array_equal(rnd[0], again[0])
     with pytest.raises(ConfigError) as e:
         platoon.Robots(count=3, layout="grid")

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 
 import numpy as np
-import pytest
-
 import platoon
+import pytest
 from platoon import _core
 
 DEG = math.pi / 180
@@ -30,7 +30,9 @@ def test_paper_repulsion_is_capped_where_the_original_is_undefined():
     s = np.array([0.0, 0.4, 0.45, 0.9, 1.5, 2.0])
     a = _core.alpha("paper", s, r=r, r_top=0.0, R=R, alpha_max=cap)
     orig = 1 / (0.9 - r) - 1 / (R - r)
-    np.testing.assert_allclose(a, [cap, cap, min(cap, 1 / 0.05 - 1 / 1.1), orig, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(
+        a, [cap, cap, min(cap, 1 / 0.05 - 1 / 1.1), orig, 0.0, 0.0], atol=1e-12
+    )
 
 
 def _pair_or_triple(n, *, d_opt, integrator, repulsion="bounded", speed=1.0):
@@ -49,9 +51,13 @@ def _pair_or_triple(n, *, d_opt, integrator, repulsion="bounded", speed=1.0):
 
 @pytest.mark.parametrize("n", [2, 3])
 @pytest.mark.parametrize("integrator", ["euler", "rk4"])
-@pytest.mark.parametrize(("d_opt", "repulsion"), [(30 * DEG, "bounded"), (45 * DEG, "bounded"), (30 * DEG, "paper")])
+@pytest.mark.parametrize(
+    ("d_opt", "repulsion"), [(30 * DEG, "bounded"), (45 * DEG, "bounded"), (30 * DEG, "paper")]
+)
 def test_auto_gain_settles_the_platoon_at_d_opt(n, integrator, d_opt, repulsion):
-    traj = platoon.simulate(_pair_or_triple(n, d_opt=d_opt, integrator=integrator, repulsion=repulsion))
+    traj = platoon.simulate(
+        _pair_or_triple(n, d_opt=d_opt, integrator=integrator, repulsion=repulsion)
+    )
     gaps = platoon.metrics.sorted_gaps(traj.w[-1], 2 * math.pi)
     assert gaps.shape == (n - 1,)
     np.testing.assert_allclose(gaps, d_opt, atol=1e-6)
@@ -91,14 +97,16 @@ def test_convergence_order(integrator, order):
     for dt in (0.04, 0.02, 0.01):
         t = final(dt, integrator)
         errs.append(max(np.abs(t.x[-1] - truth.x[-1]).max(), np.abs(t.w[-1] - truth.w[-1]).max()))
-    for coarse, fine in zip(errs, errs[1:]):
+    for coarse, fine in itertools.pairwise(errs):
         assert coarse / fine == pytest.approx(2**order, rel=0.1)
 
 
 def _circle_scenario(radius, dt, k=3.0):
-    return platoon.load_scenario("reference-circle-2").with_(
-        path=platoon.Circle(radius=radius), dt=dt, steps=400
-    ).with_(control=platoon.Control(k=k, speed=1.0, kw=0.5, D=1.0))
+    return (
+        platoon.load_scenario("reference-circle-2")
+        .with_(path=platoon.Circle(radius=radius), dt=dt, steps=400)
+        .with_(control=platoon.Control(k=k, speed=1.0, kw=0.5, D=1.0))
+    )
 
 
 def test_euler_stability_warning_at_the_threshold():
@@ -107,7 +115,9 @@ def test_euler_stability_warning_at_the_threshold():
         warnings.simplefilter("error")
         platoon.simulate(_circle_scenario(1.6, 0.187))
         platoon.simulate(_circle_scenario(1.6, 0.5).with_(integrator="rk4"))  # Euler only
-    with pytest.warns(platoon.PlatoonWarning, match=r"unstable.*0\.188 \* 3 \* \(1 \+ 1\.6\^2\) = 2\.00"):
+    with pytest.warns(
+        platoon.PlatoonWarning, match=r"unstable.*0\.188 \* 3 \* \(1 \+ 1\.6\^2\) = 2\.00"
+    ):
         platoon.simulate(_circle_scenario(1.6, 0.188))
     # The thesis' "cloud of points": radius 4.6 with the k = 3 of the 1.6 m circle.
     with pytest.warns(platoon.PlatoonWarning, match="unstable"):

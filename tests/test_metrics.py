@@ -6,9 +6,8 @@ import itertools
 import math
 
 import numpy as np
-import pytest
-
 import platoon
+import pytest
 from platoon.metrics import circular_order, nearest_gap, sorted_gaps
 
 TAU = 2 * math.pi

@@ -7,7 +7,6 @@ import math
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from platoon import ConfigError, _core
 
 PATH_KEYS = [
@@ -15,7 +14,17 @@ PATH_KEYS = [
     "direction", "pitch", "amplitude", "frequency", "phase", "x", "y", "z", "dx", "dy", "dz",
     "period", "constants", "bogus",
 ]  # fmt: skip
-TYPES = ["circle", "ellipse", "lissajous", "lissajous_curve", "line", "helix", "lissajous3d", "expression", "nope"]
+TYPES = [
+    "circle",
+    "ellipse",
+    "lissajous",
+    "lissajous_curve",
+    "line",
+    "helix",
+    "lissajous3d",
+    "expression",
+    "nope",
+]
 EXPR_ALPHABET = "w+-*/^().,0123456789eE sincotaxplgqrbpi_$#"
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)

@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
-
 import platoon
+import pytest
 from platoon import ConfigError
 
 PATHS = [
@@ -52,9 +51,13 @@ def test_builtin_positions_against_their_formulas():
     g = 1 + 0.5 * s**2
     np.testing.assert_allclose(f, np.column_stack([2 * c / g, 2 * s * c / g]), atol=1e-14)
     f = platoon.LissajousCurve(A=2.0, B=1.0, p=3, q=2, delta=0.4).eval(w)[0]
-    np.testing.assert_allclose(f, np.column_stack([2 * np.sin(3 * w + 0.4), np.sin(2 * w)]), atol=1e-14)
+    np.testing.assert_allclose(
+        f, np.column_stack([2 * np.sin(3 * w + 0.4), np.sin(2 * w)]), atol=1e-14
+    )
     f = platoon.Helix(radius=1.5, pitch=0.7).eval(w)[0]
-    np.testing.assert_allclose(f, np.column_stack([1.5 * c, 1.5 * s, 0.7 * w / (2 * np.pi)]), atol=1e-14)
+    np.testing.assert_allclose(
+        f, np.column_stack([1.5 * c, 1.5 * s, 0.7 * w / (2 * np.pi)]), atol=1e-14
+    )
 
 
 @pytest.mark.parametrize(
@@ -79,7 +82,9 @@ def test_expressions_equal_the_builtin_they_spell(builtin, expr):
 
 def test_explicit_derivatives_override_autodiff():
     auto = platoon.Expression(x="2*cos(w)", y="sin(w)^3")
-    explicit = platoon.Expression(x="2*cos(w)", y="sin(w)^3", dx="-2*sin(w)", dy="3*sin(w)^2*cos(w)")
+    explicit = platoon.Expression(
+        x="2*cos(w)", y="sin(w)^3", dx="-2*sin(w)", dy="3*sin(w)^2*cos(w)"
+    )
     wrong = platoon.Expression(x="2*cos(w)", y="sin(w)^3", dy="0.5")
     w = np.linspace(-4, 4, 201)
     np.testing.assert_allclose(explicit.eval(w)[1], auto.eval(w)[1], atol=1e-14)

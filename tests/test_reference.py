@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
-
 import platoon
+import pytest
 
 
 def test_reference_circle_2_reproduces_the_published_log(reference_dir):
@@ -95,7 +94,9 @@ def test_reference_lissajous_uses_the_published_derivative():
     np.testing.assert_allclose(f[:, 1], a * s * c / g, atol=1e-14)
     # The thesis' hand-coded derivative: 0.6 where 2b = 1.0 belongs.
     np.testing.assert_allclose(df[:, 0], a * (-s * g - 0.6 * c**2 * s) / g**2, atol=1e-14)
-    np.testing.assert_allclose(df[:, 1], a * (np.cos(2 * w) * g - 0.6 * c**2 * s**2) / g**2, atol=1e-14)
+    np.testing.assert_allclose(
+        df[:, 1], a * (np.cos(2 * w) * g - 0.6 * c**2 * s**2) / g**2, atol=1e-14
+    )
     # ... which differs from the true derivative of the built-in figure eight.
     true = platoon.Lissajous(a=a, b=b).eval(w)[1]
     assert np.abs(true - df).max() > 0.1

@@ -11,9 +11,8 @@ import sys
 import time
 
 import numpy as np
-import pytest
-
 import platoon
+import pytest
 
 
 def test_save_and_load_round_trip(tmp_path):
@@ -24,7 +23,7 @@ def test_save_and_load_round_trip(tmp_path):
         np.testing.assert_array_equal(getattr(back, name), getattr(traj, name))
     assert back.coordination_gain == traj.coordination_gain
     assert back.complete
-    assert back.scenario.control.C == pytest.approx(traj.coordination_gain)  # resolved on disk
+    assert pytest.approx(traj.coordination_gain) == back.scenario.control.C  # resolved on disk
     # The resolved scenario re-runs to the same arrays, bit for bit.
     again = platoon.simulate(back.scenario)
     np.testing.assert_array_equal(again.x, traj.x)
@@ -39,7 +38,7 @@ def test_shapes_follow_the_contract():
     assert traj.w.shape == (rows, 11) and traj.repulsion.shape == (rows, 11)
     np.testing.assert_allclose(traj.t, [*np.arange(0, 91, 10) * sc.dt, 95 * sc.dt])
     # Row 0 is the initial state; path_error is x - f(w) at every row.
-    x0, w0 = sc.initial_state
+    x0, _ = sc.initial_state
     np.testing.assert_array_equal(traj.x[0], x0)
     f = sc.path.eval(traj.w.ravel())[0].reshape(traj.x.shape)
     np.testing.assert_allclose(traj.path_error, traj.x - f, atol=1e-12)
@@ -102,7 +101,16 @@ layout = "on_path"
     )
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "platoon.cli", "run", str(scenario), "--out", str(out), "--no-progress"],
+        [
+            sys.executable,
+            "-m",
+            "platoon.cli",
+            "run",
+            str(scenario),
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -122,7 +130,7 @@ layout = "on_path"
 
 
 def test_load_errors(tmp_path):
-    with pytest.raises(platoon.ConfigError, match="trajectory.npz is missing"):
+    with pytest.raises(platoon.ConfigError, match=r"trajectory\.npz is missing"):
         platoon.load_trajectory(tmp_path)
     traj = platoon.simulate(platoon.load_scenario("reference-circle-2"), steps=5)
     traj.save(tmp_path)

@@ -18,8 +18,8 @@ from .errors import (
 
 __version__: str = _core.__version__
 
-from . import metrics  # noqa: E402
-from .config import (  # noqa: E402
+from . import metrics
+from .config import (
     Circle,
     Control,
     Ellipse,
@@ -37,8 +37,8 @@ from .config import (  # noqa: E402
     builtin_scenarios,
     load_scenario,
 )
-from .simulate import simulate  # noqa: E402
-from .trajectory import Trajectory, load_trajectory  # noqa: E402
+from .simulate import simulate
+from .trajectory import Trajectory, load_trajectory
 
 __all__ = [
     "Circle",

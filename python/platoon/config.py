@@ -120,7 +120,9 @@ class PathSpec:
             v = getattr(self, f.name)
             if v is None or (isinstance(v, Mapping) and not v):
                 continue
-            out[f.name] = list(v) if isinstance(v, tuple) else (dict(v) if isinstance(v, Mapping) else v)
+            out[f.name] = (
+                list(v) if isinstance(v, tuple) else (dict(v) if isinstance(v, Mapping) else v)
+            )
         return out
 
     @cached_property
@@ -634,8 +636,7 @@ def _init(cls: type, prefix: str, kwargs: dict[str, Any]) -> Any:
         required = [
             f.name
             for f in fields(cls)
-            if f.name not in kwargs
-            and f.default is f.default_factory  # both MISSING
+            if f.name not in kwargs and f.default is f.default_factory  # both MISSING
         ]
         if required:
             raise ConfigError(f"{prefix}.{required[0]}", "is required") from None
@@ -669,7 +670,9 @@ def _scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     for k in data:
         if k not in _TOP and k not in _TABLES:
             allowed = (*_TOP, *_TABLES)
-            raise ConfigError(k, f"unknown key{_suggest(k, allowed)} (allowed: {', '.join(allowed)})")
+            raise ConfigError(
+                k, f"unknown key{_suggest(k, allowed)} (allowed: {', '.join(allowed)})"
+            )
     path = _path_from_dict(_table(data, "path", True))
     control = _init(
         Control,
@@ -687,7 +690,9 @@ def _scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     top = {k: data[k] for k in _TOP if k in data}
     if "name" not in top:
         raise ConfigError("name", "is required")
-    return Scenario(path=path, control=control, spacing=spacing, target=target, robots=robots, **top)
+    return Scenario(
+        path=path, control=control, spacing=spacing, target=target, robots=robots, **top
+    )
 
 
 # --------------------------------------------------------------------------- loading

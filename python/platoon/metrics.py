@@ -92,7 +92,9 @@ class Summary:
             if len(self.final_order) <= 12
             else f"{len(self.final_order)} robots, starting {self.final_order[0]}"
         )
-        conv = f"{self.converged_at:.2f} s" if self.converged_at is not None else "not within the run"
+        conv = (
+            f"{self.converged_at:.2f} s" if self.converged_at is not None else "not within the run"
+        )
         lines = [
             f"robots              {self.robots}",
             f"steps               {self.steps} ({self.duration:.2f} s)"
@@ -100,8 +102,7 @@ class Summary:
             f"path error          final {self.final_path_error:.3e} m, tail max {self.tail_path_error:.3e} m",
             f"neighbour gaps      {gaps} deg (d_opt {np.degrees(self.d_opt):.3f} deg, "
             f"max error {np.degrees(self.max_gap_error):.3e} deg)",
-            f"order               {'settled' if self.order_settled else 'still changing'}: "
-            f"{order}",
+            f"order               {'settled' if self.order_settled else 'still changing'}: {order}",
             f"converged           {conv} (path < {self.tolerance_path:g} m, gaps within "
             f"{np.degrees(self.tolerance_gap):g} deg)",
             f"rate of w           {self.w_rate:+.4f} rad/s (target s = {self.speed:+.4f})",
@@ -142,7 +143,7 @@ def summary(
         w_rate = float("nan")
     return Summary(
         robots=traj.n_robots,
-        steps=int(round(traj.t[-1] / sc.dt)),
+        steps=round(float(traj.t[-1]) / sc.dt),
         duration=float(traj.t[-1]),
         final_path_error=float(err[-1]),
         tail_path_error=float(err[first_tail:].max()),

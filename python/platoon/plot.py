@@ -68,12 +68,11 @@ def _colors(n: int) -> list[Any]:
     """One colour per robot: qualitative for a legend, a colormap for many robots."""
     from matplotlib import colormaps
 
-    if n <= 10:
-        cmap = colormaps["tab10"]
-        return [cmap(i) for i in range(n)]
     if n <= MAX_LEGEND_ROBOTS:
-        cmap = colormaps["Paired"]
-        return [cmap(i) for i in range(n)]
+        # tab10, then two dark ones from tab20b (not black: the reference lines are black).
+        tab10 = colormaps["tab10"]
+        palette = [tab10(i) for i in range(10)] + ["#393b79", "#8c6d31"]
+        return [palette[i % len(palette)] for i in range(n)]
     cmap = colormaps[_CMAP]
     return [cmap(i / (n - 1)) for i in range(n)]
 
@@ -112,6 +111,7 @@ def _finish(
         sm = ScalarMappable(norm=Normalize(0, traj.n_robots - 1), cmap=_CMAP)
         if cax is not None:
             fig.colorbar(sm, cax=cax, label="robot index")
+            cax.set_label("<colorbar>")  # as colorbars made with ``ax=`` are labelled
         else:
             fig.colorbar(
                 sm,
@@ -180,7 +180,7 @@ def paths_figure(traj: Trajectory) -> Figure:
         Line2D([], [], linestyle="none", marker="o", markerfacecolor="gray",
                markeredgecolor="black", label="end"),
     ]  # fmt: skip
-    handles, labels = ax.get_legend_handles_labels()
+    handles, _ = ax.get_legend_handles_labels()
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     if three_d:

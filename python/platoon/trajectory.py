@@ -77,7 +77,9 @@ class Trajectory:
         d.mkdir(parents=True, exist_ok=True)
         out = []
         for i in range(self.n_robots):
-            cols = np.column_stack([self.x[:, i, :], self.w[:, i], self.w_star, self.path_error[:, i, :]])
+            cols = np.column_stack(
+                [self.x[:, i, :], self.w[:, i], self.w_star, self.path_error[:, i, :]]
+            )
             p = d / f"robot{i}.csv"
             np.savetxt(p, cols, fmt="%.6g", delimiter=",")
             out.append(p)

@@ -68,10 +68,7 @@ impl Path<2> for FigureEight {
         let dg = 2.0 * b * s * c;
         let f = Vector::<2>::new(a * c / g, a * s * c / g);
         let cos2w = c * c - s * s;
-        let df = Vector::<2>::new(
-            a * (-s * g - c * dg) / (g * g),
-            a * (cos2w * g - s * c * dg) / (g * g),
-        );
+        let df = Vector::<2>::new(a * (-s * g - c * dg) / (g * g), a * (cos2w * g - s * c * dg) / (g * g));
         (self.center + f, df)
     }
     fn period(&self) -> Option<Real> {
@@ -144,10 +141,7 @@ impl Path<3> for Helix {
         let (s, c) = w.sin_cos();
         let r = self.radius;
         let rise = self.pitch / TAU;
-        (
-            self.center + Vector::<3>::new(r * c, r * s, rise * w),
-            Vector::<3>::new(-r * s, r * c, rise),
-        )
+        (self.center + Vector::<3>::new(r * c, r * s, rise * w), Vector::<3>::new(-r * s, r * c, rise))
     }
     fn period(&self) -> Option<Real> {
         None

@@ -37,10 +37,7 @@ impl Dual {
     /// Applies a function with value `f` and derivative `df` at `self.re` (chain rule).
     #[inline]
     fn chain(self, f: f64, df: f64) -> Dual {
-        Dual {
-            re: f,
-            eps: df * self.eps,
-        }
+        Dual { re: f, eps: df * self.eps }
     }
 
     /// Sine.
@@ -74,20 +71,14 @@ impl Dual {
     /// Natural logarithm.
     #[inline]
     pub fn ln(self) -> Dual {
-        Dual {
-            re: self.re.ln(),
-            eps: self.eps / self.re,
-        }
+        Dual { re: self.re.ln(), eps: self.eps / self.re }
     }
 
     /// Square root.
     #[inline]
     pub fn sqrt(self) -> Dual {
         let s = self.re.sqrt();
-        Dual {
-            re: s,
-            eps: self.eps / (2.0 * s),
-        }
+        Dual { re: s, eps: self.eps / (2.0 * s) }
     }
 
     /// Absolute value; derivative `sign(re)·eps`, taken as 0 at `re == 0`.
@@ -102,10 +93,7 @@ impl Dual {
         } else {
             f64::NAN
         };
-        Dual {
-            re: self.re.abs(),
-            eps: sign * self.eps,
-        }
+        Dual { re: self.re.abs(), eps: sign * self.eps }
     }
 
     /// Integer power `x^n`; well defined for negative `x`.
@@ -118,10 +106,7 @@ impl Dual {
             Some(m) => self.re.powi(m),
             None => self.re.powf(f64::from(n) - 1.0),
         };
-        Dual {
-            re: self.re.powi(n),
-            eps: f64::from(n) * below * self.eps,
-        }
+        Dual { re: self.re.powi(n), eps: f64::from(n) * below * self.eps }
     }
 
     /// Real power `x^c` with a constant exponent.
@@ -130,10 +115,7 @@ impl Dual {
         if c == 0.0 {
             return Dual::constant(1.0);
         }
-        Dual {
-            re: self.re.powf(c),
-            eps: c * self.re.powf(c - 1.0) * self.eps,
-        }
+        Dual { re: self.re.powf(c), eps: c * self.re.powf(c - 1.0) * self.eps }
     }
 
     /// General power `x^y = exp(y ln x)`; derivative `y x^(y-1) x' + x^y ln(x) y'`.
@@ -202,10 +184,7 @@ impl Neg for Dual {
     type Output = Dual;
     #[inline]
     fn neg(self) -> Dual {
-        Dual {
-            re: -self.re,
-            eps: -self.eps,
-        }
+        Dual { re: -self.re, eps: -self.eps }
     }
 }
 
@@ -213,10 +192,7 @@ impl Add for Dual {
     type Output = Dual;
     #[inline]
     fn add(self, o: Dual) -> Dual {
-        Dual {
-            re: self.re + o.re,
-            eps: self.eps + o.eps,
-        }
+        Dual { re: self.re + o.re, eps: self.eps + o.eps }
     }
 }
 
@@ -224,10 +200,7 @@ impl Sub for Dual {
     type Output = Dual;
     #[inline]
     fn sub(self, o: Dual) -> Dual {
-        Dual {
-            re: self.re - o.re,
-            eps: self.eps - o.eps,
-        }
+        Dual { re: self.re - o.re, eps: self.eps - o.eps }
     }
 }
 
@@ -235,10 +208,7 @@ impl Mul for Dual {
     type Output = Dual;
     #[inline]
     fn mul(self, o: Dual) -> Dual {
-        Dual {
-            re: self.re * o.re,
-            eps: self.eps * o.re + self.re * o.eps,
-        }
+        Dual { re: self.re * o.re, eps: self.eps * o.re + self.re * o.eps }
     }
 }
 
@@ -247,10 +217,7 @@ impl Div for Dual {
     #[inline]
     fn div(self, o: Dual) -> Dual {
         let re = self.re / o.re;
-        Dual {
-            re,
-            eps: (self.eps - re * o.eps) / o.re,
-        }
+        Dual { re, eps: (self.eps - re * o.eps) / o.re }
     }
 }
 
@@ -258,10 +225,7 @@ impl Add<f64> for Dual {
     type Output = Dual;
     #[inline]
     fn add(self, c: f64) -> Dual {
-        Dual {
-            re: self.re + c,
-            eps: self.eps,
-        }
+        Dual { re: self.re + c, eps: self.eps }
     }
 }
 
@@ -269,10 +233,7 @@ impl Sub<f64> for Dual {
     type Output = Dual;
     #[inline]
     fn sub(self, c: f64) -> Dual {
-        Dual {
-            re: self.re - c,
-            eps: self.eps,
-        }
+        Dual { re: self.re - c, eps: self.eps }
     }
 }
 
@@ -280,10 +241,7 @@ impl Mul<f64> for Dual {
     type Output = Dual;
     #[inline]
     fn mul(self, c: f64) -> Dual {
-        Dual {
-            re: self.re * c,
-            eps: self.eps * c,
-        }
+        Dual { re: self.re * c, eps: self.eps * c }
     }
 }
 
@@ -291,10 +249,7 @@ impl Div<f64> for Dual {
     type Output = Dual;
     #[inline]
     fn div(self, c: f64) -> Dual {
-        Dual {
-            re: self.re / c,
-            eps: self.eps / c,
-        }
+        Dual { re: self.re / c, eps: self.eps / c }
     }
 }
 
@@ -302,10 +257,7 @@ impl Add<Dual> for f64 {
     type Output = Dual;
     #[inline]
     fn add(self, x: Dual) -> Dual {
-        Dual {
-            re: self + x.re,
-            eps: x.eps,
-        }
+        Dual { re: self + x.re, eps: x.eps }
     }
 }
 
@@ -313,10 +265,7 @@ impl Sub<Dual> for f64 {
     type Output = Dual;
     #[inline]
     fn sub(self, x: Dual) -> Dual {
-        Dual {
-            re: self - x.re,
-            eps: -x.eps,
-        }
+        Dual { re: self - x.re, eps: -x.eps }
     }
 }
 
@@ -324,10 +273,7 @@ impl Mul<Dual> for f64 {
     type Output = Dual;
     #[inline]
     fn mul(self, x: Dual) -> Dual {
-        Dual {
-            re: self * x.re,
-            eps: self * x.eps,
-        }
+        Dual { re: self * x.re, eps: self * x.eps }
     }
 }
 
@@ -336,10 +282,7 @@ impl Div<Dual> for f64 {
     #[inline]
     fn div(self, x: Dual) -> Dual {
         let re = self / x.re;
-        Dual {
-            re,
-            eps: -re * x.eps / x.re,
-        }
+        Dual { re, eps: -re * x.eps / x.re }
     }
 }
 
@@ -422,12 +365,7 @@ mod tests {
         check("pow x^x", |x| x.powf(x), |d| d.pow(d), POS);
         check("pow x^sin x", |x| x.powf(x.sin()), |d| d.pow(d.sin()), POS);
         // 2^x: constant base.
-        check(
-            "pow 2^x",
-            |x| 2f64.powf(x),
-            |x| Dual::constant(2.0).pow(x),
-            XS,
-        );
+        check("pow 2^x", |x| 2f64.powf(x), |x| Dual::constant(2.0).pow(x), XS);
     }
 
     #[test]
@@ -465,9 +403,7 @@ mod tests {
     fn arithmetic_matches_finite_differences() {
         // f(x) = (3x + 1) / (x^2 + 2) - 4 / x + 5 - x * 2 - (1 - x)
         let f = |x: f64| (3.0 * x + 1.0) / (x * x + 2.0) - 4.0 / x + 5.0 - x * 2.0 - (1.0 - x);
-        let g = |x: Dual| {
-            (3.0 * x + 1.0) / (x * x + 2.0) - 4.0 / x + 5.0 - x * 2.0 - (1.0 - x) + x / 1.0 - x
-        };
+        let g = |x: Dual| (3.0 * x + 1.0) / (x * x + 2.0) - 4.0 / x + 5.0 - x * 2.0 - (1.0 - x) + x / 1.0 - x;
         for &x in XS {
             let d = g(Dual::var(x));
             let want = fd(f, x);

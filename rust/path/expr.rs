@@ -36,10 +36,7 @@ pub struct ExprError {
 
 impl ExprError {
     fn new(position: usize, message: impl Into<String>) -> ExprError {
-        ExprError {
-            position,
-            message: message.into(),
-        }
+        ExprError { position, message: message.into() }
     }
 }
 
@@ -444,10 +441,7 @@ fn check_constants(constants: &[(String, f64)]) -> Result<(), ExprError> {
             ));
         }
         if name == "w" {
-            return Err(ExprError::new(
-                0,
-                "invalid constant name 'w': 'w' is the path variable",
-            ));
+            return Err(ExprError::new(0, "invalid constant name 'w': 'w' is the path variable"));
         }
         if BUILTIN_NAMES.contains(&name.as_str()) {
             return Err(ExprError::new(
@@ -456,22 +450,13 @@ fn check_constants(constants: &[(String, f64)]) -> Result<(), ExprError> {
             ));
         }
         if lookup_function(name).is_some() {
-            return Err(ExprError::new(
-                0,
-                format!("invalid constant name '{name}': '{name}' is a function"),
-            ));
+            return Err(ExprError::new(0, format!("invalid constant name '{name}': '{name}' is a function")));
         }
         if !value.is_finite() {
-            return Err(ExprError::new(
-                0,
-                format!("constant '{name}' must be a finite number, got {value}"),
-            ));
+            return Err(ExprError::new(0, format!("constant '{name}' must be a finite number, got {value}")));
         }
         if constants[..i].iter().any(|(n, _)| n == name) {
-            return Err(ExprError::new(
-                0,
-                format!("constant '{name}' is defined more than once"),
-            ));
+            return Err(ExprError::new(0, format!("constant '{name}' is defined more than once")));
         }
     }
     Ok(())
@@ -593,10 +578,7 @@ impl<'a> Parser<'a> {
             Tok::RParen => Err(ExprError::new(self.pos, "unmatched ')'")),
             _ => Err(ExprError::new(
                 self.pos,
-                format!(
-                    "unexpected {} after a complete expression (missing operator?)",
-                    self.tok.describe()
-                ),
+                format!("unexpected {} after a complete expression (missing operator?)", self.tok.describe()),
             )),
         }
     }
@@ -641,10 +623,7 @@ impl<'a> Parser<'a> {
             self.tok = Tok::Ident(self.chars[start..self.next].iter().collect());
             return Ok(());
         }
-        Err(ExprError::new(
-            self.pos,
-            format!("unexpected character '{c}'"),
-        ))
+        Err(ExprError::new(self.pos, format!("unexpected character '{c}'")))
     }
 
     fn digits(&mut self) -> usize {
@@ -688,18 +667,12 @@ impl<'a> Parser<'a> {
                 self.next += 1;
             }
             let text: String = self.chars[start..self.next].iter().collect();
-            return Err(ExprError::new(
-                start,
-                format!("malformed number '{text}': {why}"),
-            ));
+            return Err(ExprError::new(start, format!("malformed number '{text}': {why}")));
         }
         let text: String = self.chars[start..self.next].iter().collect();
         match text.parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(v),
-            Ok(_) => Err(ExprError::new(
-                start,
-                format!("number '{text}' is too large"),
-            )),
+            Ok(_) => Err(ExprError::new(start, format!("number '{text}' is too large"))),
             Err(_) => Err(ExprError::new(start, format!("malformed number '{text}'"))),
         }
     }
@@ -881,10 +854,7 @@ impl<'a> Parser<'a> {
                 self.open.pop();
                 self.advance()
             }
-            Tok::End => Err(ExprError::new(
-                open_pos,
-                "unclosed '(': missing ')' before end of input",
-            )),
+            Tok::End => Err(ExprError::new(open_pos, "unclosed '(': missing ')' before end of input")),
             Tok::Comma => Err(ExprError::new(
                 self.pos,
                 match func {
@@ -892,33 +862,27 @@ impl<'a> Parser<'a> {
                     None => "unexpected ',' (only inside a function call)".to_string(),
                 },
             )),
-            t => Err(ExprError::new(
-                self.pos,
-                format!("expected ')' or an operator, found {}", t.describe()),
-            )),
+            t => {
+                Err(ExprError::new(self.pos, format!("expected ')' or an operator, found {}", t.describe())))
+            }
         }
     }
 
     /// `name(` … : a function call; `self.tok` is the '('.
     fn call(&mut self, name: &str, pos: usize) -> Result<(), ExprError> {
         let Some(func) = lookup_function(name) else {
-            let msg =
-                if BUILTIN_NAMES.contains(&name) || self.constants.iter().any(|(n, _)| n == name) {
-                    format!("'{name}' is not a function (use '*' to multiply)")
-                } else {
-                    let mut msg = format!(
-                        "unknown function '{name}'; available functions: {}",
-                        FUNCTIONS
-                            .iter()
-                            .map(|(n, _)| *n)
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    );
-                    if let Some(s) = closest(name, FUNCTIONS.iter().map(|(n, _)| *n)) {
-                        msg.push_str(&format!("; did you mean '{s}'?"));
-                    }
-                    msg
-                };
+            let msg = if BUILTIN_NAMES.contains(&name) || self.constants.iter().any(|(n, _)| n == name) {
+                format!("'{name}' is not a function (use '*' to multiply)")
+            } else {
+                let mut msg = format!(
+                    "unknown function '{name}'; available functions: {}",
+                    FUNCTIONS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                );
+                if let Some(s) = closest(name, FUNCTIONS.iter().map(|(n, _)| *n)) {
+                    msg.push_str(&format!("; did you mean '{s}'?"));
+                }
+                msg
+            };
             return Err(ExprError::new(pos, msg));
         };
         let open_pos = self.pos;
@@ -962,15 +926,9 @@ impl<'a> Parser<'a> {
                 format!("function '{name}' needs parentheses around its argument: {name}(...)"),
             );
         }
-        let allowed: Vec<&str> = BUILTIN_NAMES
-            .iter()
-            .copied()
-            .chain(self.constants.iter().map(|(n, _)| n.as_str()))
-            .collect();
-        let mut msg = format!(
-            "unknown name '{name}'; allowed names are {}",
-            allowed.join(", ")
-        );
+        let allowed: Vec<&str> =
+            BUILTIN_NAMES.iter().copied().chain(self.constants.iter().map(|(n, _)| n.as_str())).collect();
+        let mut msg = format!("unknown name '{name}'; allowed names are {}", allowed.join(", "));
         if let Some(s) = closest(name, allowed.iter().copied()) {
             msg.push_str(&format!("; did you mean '{s}'?"));
         } else if let Some(s) = closest(name, FUNCTIONS.iter().map(|(n, _)| *n)) {
@@ -1034,10 +992,7 @@ mod tests {
             let got = e.eval(w);
             assert!(close(got, want, 1e-13), "{src} at {w}: {got} vs {want}");
             let (v, d) = e.eval_dual(w);
-            assert!(
-                close(v, got, 1e-15),
-                "{src} at {w}: dual value {v} vs {got}"
-            );
+            assert!(close(v, got, 1e-15), "{src} at {w}: dual value {v} vs {got}");
             let hand = df(w);
             assert!(close(d, hand, 1e-12), "{src} at {w}: d {d} vs hand {hand}");
             let num = fd(&e, w);
@@ -1083,20 +1038,8 @@ mod tests {
             |w| -3.0 * w.sin(),
             ws(),
         );
-        check(
-            "ry*sin(w)",
-            &[("ry", 1.5)],
-            |w| 1.5 * w.sin(),
-            |w| 1.5 * w.cos(),
-            ws(),
-        );
-        check(
-            "exp(-w^2)",
-            &[],
-            |w| (-w * w).exp(),
-            |w| -2.0 * w * (-w * w).exp(),
-            ws(),
-        );
+        check("ry*sin(w)", &[("ry", 1.5)], |w| 1.5 * w.sin(), |w| 1.5 * w.cos(), ws());
+        check("exp(-w^2)", &[], |w| (-w * w).exp(), |w| -2.0 * w * (-w * w).exp(), ws());
         check(
             "sqrt(abs(w))+log(2+cos(w))",
             &[],
@@ -1104,13 +1047,7 @@ mod tests {
             |w| w.signum() / (2.0 * w.abs().sqrt()) - w.sin() / (2.0 + w.cos()),
             ws(),
         );
-        check(
-            "tan(w/3)",
-            &[],
-            |w| (w / 3.0).tan(),
-            |w| (1.0 + (w / 3.0).tan().powi(2)) / 3.0,
-            ws(),
-        );
+        check("tan(w/3)", &[], |w| (w / 3.0).tan(), |w| (1.0 + (w / 3.0).tan().powi(2)) / 3.0, ws());
         check(
             "w^w",
             &[],
@@ -1118,13 +1055,7 @@ mod tests {
             |w| w.powf(w) * (w.ln() + 1.0),
             (1..=80).map(|i| 0.05 * f64::from(i)),
         );
-        check(
-            "(w-3)^2",
-            &[],
-            |w| (w - 3.0) * (w - 3.0),
-            |w| 2.0 * (w - 3.0),
-            ws(),
-        );
+        check("(w-3)^2", &[], |w| (w - 3.0) * (w - 3.0), |w| 2.0 * (w - 3.0), ws());
         check(
             "(w - 1)^3 - 2/(w^2+1) + 2^w + w^1.5",
             &[],
@@ -1147,8 +1078,7 @@ mod tests {
             },
             |w| {
                 let r = (1.0 - w * w / 25.0).sqrt();
-                1.0 / (5.0 * r) - 2.0 / (5.0 * r) + 1.0 / (1.0 + w * w) + w.cosh()
-                    - (w / 2.0).sinh() / 2.0
+                1.0 / (5.0 * r) - 2.0 / (5.0 * r) + 1.0 / (1.0 + w * w) + w.cosh() - (w / 2.0).sinh() / 2.0
                     + 3.0 * (1.0 - (3.0 * w).tanh().powi(2))
                     + 2.0 * w / (w * w + 1.0)
             },
@@ -1162,13 +1092,7 @@ mod tests {
             |w| -1.0 / (w * w) + 1.5 / (w * w) + 1.0,
             ws(),
         );
-        check(
-            "2^-w",
-            &[],
-            |w| 2f64.powf(-w),
-            |w| -(2f64.powf(-w)) * 2f64.ln(),
-            ws(),
-        );
+        check("2^-w", &[], |w| 2f64.powf(-w), |w| -(2f64.powf(-w)) * 2f64.ln(), ws());
         check("w^(0*w + 2)", &[], |w| w * w, |w| 2.0 * w, ws());
     }
 
@@ -1229,23 +1153,13 @@ mod tests {
 
         let e = Expr::parse("sin(a)^2 + cos(a)^2 + exp(b) - sqrt(abs(b)) / tau", &c).unwrap();
         assert!(e.is_constant());
-        let want =
-            1.25f64.sin().powi(2) + 1.25f64.cos().powi(2) + (-0.5f64).exp() - 0.5f64.sqrt() / TAU;
+        let want = 1.25f64.sin().powi(2) + 1.25f64.cos().powi(2) + (-0.5f64).exp() - 0.5f64.sqrt() / TAU;
         assert_eq!(e.eval(0.0), want);
 
         // Folded sub-expressions inside a w-dependent expression.
         let e = Expr::parse("w * (2*pi*a) + (3 - 1)^2 * w", &c).unwrap();
         assert!(!e.is_constant());
-        assert_eq!(
-            e.ops,
-            vec![
-                Op::Var,
-                Op::MulC(2.0 * PI * 1.25),
-                Op::Var,
-                Op::MulC(4.0),
-                Op::Add
-            ]
-        );
+        assert_eq!(e.ops, vec![Op::Var, Op::MulC(2.0 * PI * 1.25), Op::Var, Op::MulC(4.0), Op::Add]);
         for w in ws() {
             assert_eq!(e.eval(w), w * (2.0 * PI * 1.25) + 4.0 * w);
             assert_eq!(e.eval_dual(w).1, 2.0 * PI * 1.25 + 4.0);
@@ -1361,10 +1275,7 @@ mod tests {
         }
         // The unknown-name message lists what is allowed.
         let e = err("zzz", ab);
-        assert_eq!(
-            e.message,
-            "unknown name 'zzz'; allowed names are w, pi, tau, alpha, b"
-        );
+        assert_eq!(e.message, "unknown name 'zzz'; allowed names are w, pi, tau, alpha, b");
         assert_eq!(
             e.to_string(),
             "at position 0: unknown name 'zzz'; allowed names are w, pi, tau, alpha, b"
@@ -1434,15 +1345,13 @@ mod tests {
                 .chars()
                 .collect();
         let tokens = [
-            "w", "pi", "a", "sin(", "cos(", "sqrt(", "(", ")", "+", "-", "*", "/", "^", "2", "1.5",
-            "1e-3", ",", " ", "abs(", "w^w", "tan(", "3E+2", ".", "e",
+            "w", "pi", "a", "sin(", "cos(", "sqrt(", "(", ")", "+", "-", "*", "/", "^", "2", "1.5", "1e-3",
+            ",", " ", "abs(", "w^w", "tan(", "3E+2", ".", "e",
         ];
         let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
         for _ in 0..3000 {
             let len = rng.below(24);
-            let src: String = (0..len)
-                .map(|_| alphabet[rng.below(alphabet.len())])
-                .collect();
+            let src: String = (0..len).map(|_| alphabet[rng.below(alphabet.len())]).collect();
             exercise(&src, &c);
             let len = rng.below(16);
             let src: String = (0..len).map(|_| tokens[rng.below(tokens.len())]).collect();

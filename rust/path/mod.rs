@@ -9,7 +9,7 @@ pub mod spec;
 use crate::math::{Real, Vector};
 use std::sync::Arc;
 
-pub use curves::{Circle, Ellipse, FigureEight, Helix, LissajousCurve, LissajousKnot, Line};
+pub use curves::{Circle, Ellipse, FigureEight, Helix, Line, LissajousCurve, LissajousKnot};
 pub use expression::ExpressionPath;
 pub use spec::PathSpec;
 

@@ -202,7 +202,11 @@ impl PathSpec {
                 if point.len() != direction.len() {
                     return Err(CoreError::invalid(
                         "path.direction",
-                        format!("must have as many numbers as path.point ({}), got {}", point.len(), direction.len()),
+                        format!(
+                            "must have as many numbers as path.point ({}), got {}",
+                            point.len(),
+                            direction.len()
+                        ),
                     ));
                 }
                 let zero = |d: &[Real]| d.iter().all(|&x| x == 0.0);
@@ -229,7 +233,10 @@ impl PathSpec {
             PathSpec::Helix { center, radius, pitch } => {
                 finite("path.pitch", *pitch)?;
                 if *pitch == 0.0 {
-                    return Err(CoreError::invalid("path.pitch", "must be non-zero (use a circle for a flat loop)"));
+                    return Err(CoreError::invalid(
+                        "path.pitch",
+                        "must be non-zero (use a circle for a flat loop)",
+                    ));
                 }
                 AnyPath::D3(Arc::new(Helix {
                     center: vec_of("path.center", center)?,
@@ -253,15 +260,24 @@ impl PathSpec {
             }
             PathSpec::Expression { coords, derivatives, period, constants } => {
                 if derivatives.len() > coords.len() {
-                    return Err(CoreError::invalid("path.dx", "more derivative expressions than coordinates"));
+                    return Err(CoreError::invalid(
+                        "path.dx",
+                        "more derivative expressions than coordinates",
+                    ));
                 }
                 match coords.len() {
-                    2 => AnyPath::D2(Arc::new(expression_path::<2>(coords, derivatives, *period, constants)?)),
-                    3 => AnyPath::D3(Arc::new(expression_path::<3>(coords, derivatives, *period, constants)?)),
+                    2 => {
+                        AnyPath::D2(Arc::new(expression_path::<2>(coords, derivatives, *period, constants)?))
+                    }
+                    3 => {
+                        AnyPath::D3(Arc::new(expression_path::<3>(coords, derivatives, *period, constants)?))
+                    }
                     n => {
                         return Err(CoreError::invalid(
                             "path",
-                            format!("an expression path needs x and y (and optionally z), got {n} coordinates"),
+                            format!(
+                                "an expression path needs x and y (and optionally z), got {n} coordinates"
+                            ),
                         ))
                     }
                 }
@@ -299,9 +315,15 @@ mod tests {
     #[test]
     fn expressions_equal_the_builtins_they_spell() {
         let e8 = PathSpec::Lissajous { center: [0.0, 0.0], a: 2.0, b: 0.5 }.build().unwrap();
-        let e8x = expr2("a*cos(w)/(1+b*sin(w)^2)", "a*sin(w)*cos(w)/(1+b*sin(w)^2)", None, None, &[("a", 2.0), ("b", 0.5)])
-            .build()
-            .unwrap();
+        let e8x = expr2(
+            "a*cos(w)/(1+b*sin(w)^2)",
+            "a*sin(w)*cos(w)/(1+b*sin(w)^2)",
+            None,
+            None,
+            &[("a", 2.0), ("b", 0.5)],
+        )
+        .build()
+        .unwrap();
         assert!(max_diff(&e8, &e8x) < 1e-13);
         let c = PathSpec::Circle { center: [1.0, -1.0], radius: 1.8 }.build().unwrap();
         let cx = expr2("1 + 1.8*cos(w)", "-1 + 1.8*sin(w)", None, None, &[]).build().unwrap();

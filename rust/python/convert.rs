@@ -80,11 +80,14 @@ impl<'py> Fields<'py> {
         match self.get(key)? {
             Some(v) if v.is_none() => Ok(vec![]),
             Some(v) => {
-                let d = v.cast_into::<PyDict>().map_err(|_| self.type_error(key, "a table of name = number"))?;
+                let d =
+                    v.cast_into::<PyDict>().map_err(|_| self.type_error(key, "a table of name = number"))?;
                 let mut out = Vec::with_capacity(d.len());
                 for (k, val) in d.iter() {
-                    let name: String = k.extract().map_err(|_| self.type_error(key, "a table of name = number"))?;
-                    let value: f64 = val.extract().map_err(|_| self.type_error(key, "a table of name = number"))?;
+                    let name: String =
+                        k.extract().map_err(|_| self.type_error(key, "a table of name = number"))?;
+                    let value: f64 =
+                        val.extract().map_err(|_| self.type_error(key, "a table of name = number"))?;
                     out.push((name, value));
                 }
                 out.sort_by(|a, b| a.0.cmp(&b.0));
@@ -107,7 +110,10 @@ impl<'py> Fields<'py> {
                 allowed.sort();
                 return Err(CoreError::invalid(
                     self.name(&k),
-                    format!("unknown key; allowed: {}", allowed.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")),
+                    format!(
+                        "unknown key; allowed: {}",
+                        allowed.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
+                    ),
                 )
                 .into());
             }
@@ -118,12 +124,19 @@ impl<'py> Fields<'py> {
 
 /// Copies a float64 array of any shape into a Vec, checking its shape against `shape`
 /// (`None` entries match any length) and naming `field` on mismatch.
-pub fn array_vec(field: &str, a: &PyReadonlyArrayDyn<'_, f64>, shape: &[Option<usize>]) -> PyResult<(Vec<f64>, Vec<usize>)> {
+pub fn array_vec(
+    field: &str,
+    a: &PyReadonlyArrayDyn<'_, f64>,
+    shape: &[Option<usize>],
+) -> PyResult<(Vec<f64>, Vec<usize>)> {
     let got = a.shape().to_vec();
     let matches = got.len() == shape.len() && got.iter().zip(shape).all(|(g, s)| s.is_none_or(|s| s == *g));
     if !matches {
-        let want: Vec<String> = shape.iter().map(|s| s.map_or("any".to_string(), |s| s.to_string())).collect();
-        return Err(CoreError::invalid(field, format!("must have shape ({}), got {got:?}", want.join(", "))).into());
+        let want: Vec<String> =
+            shape.iter().map(|s| s.map_or("any".to_string(), |s| s.to_string())).collect();
+        return Err(
+            CoreError::invalid(field, format!("must have shape ({}), got {got:?}", want.join(", "))).into()
+        );
     }
     let data = match a.as_slice() {
         Ok(s) => s.to_vec(),

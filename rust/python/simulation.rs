@@ -107,7 +107,12 @@ impl PySimulation {
     /// Advances `steps` steps with the GIL released, returning the recorded rows (states whose
     /// step index is a multiple of `record_every`, taken before stepping from them) as arrays.
     #[pyo3(signature = (steps, record_every = 1))]
-    fn advance<'py>(&mut self, py: Python<'py>, steps: u64, record_every: u64) -> PyResult<Bound<'py, PyDict>> {
+    fn advance<'py>(
+        &mut self,
+        py: Python<'py>,
+        steps: u64,
+        record_every: u64,
+    ) -> PyResult<Bound<'py, PyDict>> {
         if record_every == 0 {
             return Err(CoreError::invalid("record_every", "must be >= 1").into());
         }

@@ -147,7 +147,8 @@ impl<const D: usize> PointSim<D> {
             .map(|&wi| finite("robots.w", wi).map(|wi| period.map_or(wi, |p| wrap(wi, p))))
             .collect::<CoreResult<Vec<_>>>()?;
         let w_star = finite("target.w0", spec.w_star0)?;
-        let target = SharedTarget { w_star: period.map_or(w_star, |p| wrap(w_star, p)), speed: gains.speed, period };
+        let target =
+            SharedTarget { w_star: period.map_or(w_star, |p| wrap(w_star, p)), speed: gains.speed, period };
         Ok(PointSim {
             field: Field { path, gains, repulsion },
             state: State { x, w, target },
@@ -322,5 +323,130 @@ impl AnyPointSim {
             AnyPointSim::D2(s) => s.snapshot(frames),
             AnyPointSim::D3(s) => s.snapshot(frames),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::path::PathSpec;
+    use std::f64::consts::PI;
+
+    const DEG: f64 = PI / 180.0;
+
+    fn circle(radius: f64) -> AnyPath {
+        PathSpec::Circle { center: [0.0, 0.0], radius }.build().unwrap()
+    }
+
+    fn spec(path: AnyPath, x0: Vec<f64>, w0: Vec<f64>, integrator: Integrator) -> PointSimSpec {
+        PointSimSpec {
+            path,
+            x0,
+            w0,
+            w_star0: 0.0,
+            dt: 0.1,
+            integrator,
+            k: vec![3.0],
+            speed: 1.0,
+            kw: 0.5,
+            d: 1.0,
+            c: None,
+            d_opt: 30.0 * DEG,
+            repulsion: RepulsionKind::Bounded,
+            r: 15.0 * DEG,
+            r_top: 5.0 * DEG,
+            big_r: 45.0 * DEG,
+            alpha_max: 10.0,
+        }
+    }
+
+    fn run(spec: &PointSimSpec, steps: u64) -> Frames {
+        let mut sim = spec.build().unwrap();
+        let mut frames = sim.frames(steps as usize + 1);
+        sim.advance(steps, 1, &mut frames).unwrap();
+        sim.snapshot(&mut frames);
+        frames
+    }
+
+    #[test]
+    fn first_euler_step_of_the_published_run() {
+        // The first two rows of the published log circle2_robot0.csv (six significant digits).
+        let s = spec(circle(1.6), vec![-2.0, -2.0, -1.5, 2.0], vec![0.5, 1.0], Integrator::Euler);
+        let f = run(&s, 1);
+        let row1 = [-1.05547, -1.02946, 0.187146, 0.1, -2.62753, -1.32715];
+        let ours = [f.x[4], f.x[5], f.w[2], f.w_star[1], f.path_error[4], f.path_error[5]];
+        for (a, b) in ours.iter().zip(row1) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn auto_gain_spaces_three_robots_at_d_opt() {
+        let mut s =
+            spec(circle(1.8), vec![-4.0, -4.0, -3.5, 4.0, 2.0, 3.75], vec![0.5, 1.0, 1.5], Integrator::Rk4);
+        s.speed = -1.0;
+        let f = run(&s, 3000);
+        let last: Vec<f64> = f.w[f.w.len() - 3..].to_vec();
+        let mut sorted = last.clone();
+        sorted.sort_by(f64::total_cmp);
+        for pair in sorted.windows(2) {
+            assert!((pair[1] - pair[0] - 30.0 * DEG).abs() < 1e-6, "{sorted:?}");
+        }
+    }
+
+    #[test]
+    fn rk4_is_fourth_order_on_a_smooth_run() {
+        // Gaps stay inside (r, R): the field is smooth along the whole run.
+        let w0 = vec![0.0, 0.6, 1.15];
+        let x0: Vec<f64> = w0.iter().flat_map(|w: &f64| [2.3 * w.cos(), 2.3 * w.sin()]).collect();
+        let final_w = |dt: f64| {
+            let mut s = spec(circle(1.8), x0.clone(), w0.clone(), Integrator::Rk4);
+            (s.dt, s.speed, s.kw) = (dt, -1.0, 1.0);
+            let f = run(&s, (3.0 / dt).round() as u64);
+            f.w[f.w.len() - 3..].to_vec()
+        };
+        let truth = final_w(0.0005);
+        let err = |dt| final_w(dt).iter().zip(&truth).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let order = (err(0.02) / err(0.01)).log2();
+        assert!((3.6..4.4).contains(&order), "observed order {order}");
+    }
+
+    #[test]
+    fn leaving_an_expression_domain_stops_the_run() {
+        let path = PathSpec::Expression {
+            coords: vec!["sqrt(w)".into(), "log(w)".into()],
+            derivatives: vec![None, None],
+            period: None,
+            constants: vec![],
+        }
+        .build()
+        .unwrap();
+        let mut s = spec(path, vec![1.0, 0.0], vec![0.3], Integrator::Euler);
+        s.speed = -1.0;
+        let mut sim = s.build().unwrap();
+        let mut frames = sim.frames(0);
+        match sim.advance(100, 1, &mut frames) {
+            Err(CoreError::NonFinite { robot: 0, step, .. }) => assert!(step > 0),
+            other => panic!("expected NonFinite, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn invalid_specs_name_their_field() {
+        let field = |s: PointSimSpec| match s.build() {
+            Err(CoreError::Invalid { field, .. }) => field,
+            other => panic!("expected Invalid, got {other:?}"),
+        };
+        let base = || spec(circle(1.6), vec![-2.0, -2.0, -1.5, 2.0], vec![0.5, 1.0], Integrator::Euler);
+        assert_eq!(field(PointSimSpec { dt: 0.0, ..base() }), "dt");
+        assert_eq!(field(PointSimSpec { k: vec![3.0, -1.0], ..base() }), "control.k");
+        assert_eq!(field(PointSimSpec { k: vec![1.0; 3], ..base() }), "control.k");
+        assert_eq!(field(PointSimSpec { x0: vec![0.0; 3], ..base() }), "robots.x");
+        assert_eq!(field(PointSimSpec { w0: vec![0.5, f64::NAN], ..base() }), "robots.w");
+        assert_eq!(field(PointSimSpec { w0: vec![], x0: vec![], ..base() }), "robots");
+        assert_eq!(field(PointSimSpec { r_top: 20.0 * DEG, ..base() }), "spacing.r_top");
+        assert_eq!(field(PointSimSpec { d_opt: 10.0 * DEG, ..base() }), "spacing.d_opt");
+        assert_eq!(field(PointSimSpec { kw: -1.0, ..base() }), "control.kw");
+        assert_eq!(field(PointSimSpec { c: Some(f64::INFINITY), ..base() }), "control.C");
     }
 }

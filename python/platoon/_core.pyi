@@ -1,0 +1,92 @@
+"""Type stubs for the compiled core, ``platoon._core`` (checked by ``mypy.stubtest``)."""
+
+from typing import Any, Literal, final
+
+import numpy as np
+from numpy.typing import NDArray
+
+__version__: str
+__all__ = ["Path", "Simulation", "__version__", "alpha", "auto_coordination_gain"]
+
+@final
+class Path:
+    """A desired path built from a spec dict (``{"type": "circle", "radius": 1.6}``)."""
+
+    def __new__(cls, spec: dict[str, Any]) -> Path: ...
+    @property
+    def dim(self) -> int:
+        """Dimension of the path's space (2 or 3)."""
+    @property
+    def period(self) -> float | None:
+        """Period in w of a closed path, None for an open one."""
+    @property
+    def kind(self) -> str:
+        """The path type name."""
+    def eval(self, w: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Positions f(w) and tangents f'(w) at every w: two arrays of shape (len(w), dim)."""
+
+@final
+class Simulation:
+    """A running simulation of point robots under the DGVF law."""
+
+    def __new__(
+        cls,
+        path: Path,
+        x0: NDArray[np.float64],
+        w0: NDArray[np.float64],
+        *,
+        w_star0: float,
+        dt: float,
+        integrator: Literal["euler", "rk4"],
+        k: NDArray[np.float64],
+        speed: float,
+        kw: float,
+        D: float,
+        C: float | None,
+        d_opt: float,
+        repulsion: Literal["bounded", "paper"],
+        r: float,
+        r_top: float,
+        R: float,
+        alpha_max: float = 10.0,
+    ) -> Simulation: ...
+    @property
+    def robots(self) -> int:
+        """Robots in the platoon."""
+    @property
+    def dim(self) -> int:
+        """Dimension of the path's space."""
+    @property
+    def coordination_gain(self) -> float:
+        """The coordination gain C in use (resolved when automatic)."""
+    @property
+    def steps_done(self) -> int:
+        """Steps taken so far."""
+    def advance(self, steps: int, record_every: int = 1) -> dict[str, NDArray[np.float64]]:
+        """Advances `steps` steps with the GIL released; returns the recorded rows."""
+    def snapshot(self) -> dict[str, NDArray[np.float64]]:
+        """The current state as one recorded row."""
+
+def alpha(
+    kind: Literal["bounded", "paper"],
+    s: NDArray[np.float64],
+    *,
+    r: float,
+    r_top: float,
+    R: float,
+    alpha_max: float = 10.0,
+) -> NDArray[np.float64]:
+    """alpha(s) of the named repulsion function at every distance s."""
+
+def auto_coordination_gain(
+    kind: Literal["bounded", "paper"],
+    *,
+    r: float,
+    r_top: float,
+    R: float,
+    d_opt: float,
+    D: float,
+    robots: int,
+    alpha_max: float = 10.0,
+) -> float:
+    """The coordination gain C that balances attraction and repulsion at d_opt."""

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Sets up a fresh virtual environment, builds platoon and runs the whole test suite:
+# Rust (cargo test, clippy, fmt) and Python (ruff, pytest, doctests).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV=${VENV:-.venv}
+PY=${PYTHON:-python3}
+[ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+# shellcheck disable=SC1091
+. "$VENV/bin/activate"
+python -m pip install -q --upgrade pip
+python -m pip install -q "maturin>=1.9.4,<2"
+echo "== cargo test (pure Rust, no Python)"
+cargo test --quiet
+echo "== cargo clippy"
+cargo clippy --quiet --all-targets --features python -- -D warnings
+cargo fmt --check
+echo "== build and install the package with its test extras"
+python -m pip install -q -e ".[test]"
+echo "== ruff"
+ruff check python tests benches
+ruff format --check python tests benches
+echo "== pytest"
+python -m pytest -q tests
+python -m pytest -q --doctest-modules python/platoon
