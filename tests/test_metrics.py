@@ -57,3 +57,19 @@ def test_summary_of_the_reference_run():
     assert err[i - 1] >= s.tolerance_path or gap_err[i - 1] >= s.tolerance_gap
     text = str(s)
     assert "30.000, 30.000 deg" in text and "settled" in text
+
+
+@pytest.mark.parametrize("period", [TAU, None])
+def test_nearest_gap_against_brute_force(period):
+    rng = np.random.default_rng(2)
+    w = rng.uniform(-math.pi, math.pi, (7, 80))
+    w[3, 5] = w[3, 6]  # a tie
+    if period is not None:
+        w[4] += TAU * rng.integers(-2, 3, 80)  # unwrapped values must not matter
+    d = w[:, :, None] - w[:, None, :]
+    if period is not None:
+        d -= period * np.round(d / period)
+    d = np.abs(d)
+    d[:, np.arange(80), np.arange(80)] = np.inf
+    np.testing.assert_allclose(nearest_gap(w, period), d.min(axis=2), atol=1e-12)
+    assert np.isnan(nearest_gap(w[:, :1], period)).all()

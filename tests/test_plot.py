@@ -245,20 +245,6 @@ def test_gaps_figure_one_robot(traj2):
     assert not any(ax.get_lines() for ax in fig.axes)
 
 
-@pytest.mark.parametrize("period", [TAU, None])
-def test_nearest_gap_for_large_platoons_matches_metrics(period):
-    """The sort-based nearest gap used for many robots equals metrics.nearest_gap."""
-    rng = np.random.default_rng(2)
-    n = 80  # above the block threshold, so the sorted path is used
-    w = rng.uniform(-math.pi, math.pi, (7, n))
-    w[3, 5] = w[3, 6]  # a tie
-    if period is not None:
-        w[4] += TAU * rng.integers(-2, 3, n)  # unwrapped values must not matter
-    robots = np.array([0, 5, 6, 40, 79])
-    got = plot._nearest_gap_rows(w, period, robots)
-    np.testing.assert_allclose(got, nearest_gap(w, period)[:, robots], atol=1e-12)
-
-
 # --------------------------------------------------------------------------- path error
 
 

@@ -30,14 +30,27 @@ def sorted_gaps(w: np.ndarray, period: float | None) -> np.ndarray:
 
 
 def nearest_gap(w: np.ndarray, period: float | None) -> np.ndarray:
-    """Distance in w from each robot to its nearest neighbour, (S, N); NaN for a lone robot."""
-    d = w[:, :, None] - w[:, None, :]
+    """Distance in w from each robot to its nearest neighbour, (S, N); NaN for a lone robot.
+
+    A robot's nearest neighbour is next to it in sorted order of w (circularly on a closed
+    path), so this costs O(S N log N), not O(S N^2).
+    """
+    s, n = w.shape
+    if n < 2:
+        return np.full(w.shape, np.nan)
+    ww = np.mod(w, period) if period is not None else w
+    order = np.argsort(ww, axis=1, kind="stable")
+    srt = np.take_along_axis(ww, order, axis=1)
+    diff = np.diff(srt, axis=1)  # (S, N-1): gap after sorted position k
     if period is not None:
-        d = d - period * np.round(d / period)
-    d = np.abs(d)
-    n = w.shape[1]
-    d[:, np.arange(n), np.arange(n)] = np.inf
-    out = d.min(axis=2) if n > 1 else np.full(w.shape, np.nan)
+        after = np.concatenate([diff, srt[:, :1] + period - srt[:, -1:]], axis=1)
+        before = np.roll(after, 1, axis=1)
+    else:
+        inf = np.full((s, 1), np.inf)
+        after = np.concatenate([diff, inf], axis=1)
+        before = np.concatenate([inf, diff], axis=1)
+    out = np.empty_like(srt)
+    np.put_along_axis(out, order, np.minimum(after, before), axis=1)
     return out
 
 

@@ -226,37 +226,6 @@ def repulsion_figure(traj: Trajectory) -> Figure:
     return _finish(fig, traj, "repulsion", len(robots), ax, colorbar_axes=ax)
 
 
-def _nearest_gap_rows(w: np.ndarray, period: float | None, robots: np.ndarray) -> np.ndarray:
-    """:func:`metrics.nearest_gap` of the given rows of ``w`` (S, N), for ``robots`` only.
-
-    Small platoons go through ``nearest_gap`` in row blocks (its memory is S N^2); large ones
-    use the equivalent sort: a robot's nearest neighbour is next to it in sorted order of w.
-    """
-    s, n = w.shape
-    if n < 2:
-        return np.full((s, robots.size), np.nan)
-    if n <= 64:
-        block = max(1, 2_000_000 // (n * n))
-        parts = [nearest_gap(w[a : a + block], period) for a in range(0, s, block)]
-        return np.concatenate(parts)[:, robots]
-    ww = np.mod(w, period) if period is not None else w
-    order = np.argsort(ww, axis=1, kind="stable")
-    srt = np.take_along_axis(ww, order, axis=1)
-    diff = np.diff(srt, axis=1)  # (S, N-1): gap after sorted position k
-    if period is not None:
-        wrap = srt[:, :1] + period - srt[:, -1:]
-        after = np.concatenate([diff, wrap], axis=1)
-        before = np.roll(after, 1, axis=1)
-    else:
-        inf = np.full((s, 1), np.inf)
-        after = np.concatenate([diff, inf], axis=1)
-        before = np.concatenate([inf, diff], axis=1)
-    near_sorted = np.minimum(after, before)
-    out = np.empty_like(near_sorted)
-    np.put_along_axis(out, order, near_sorted, axis=1)
-    return out[:, robots]
-
-
 def gaps_figure(traj: Trajectory) -> Figure:
     """Each robot's distance in w to its nearest neighbour over time, in degrees, against
     d_opt (dashed) and the neighbourhood radius R (dotted)."""
@@ -272,7 +241,7 @@ def gaps_figure(traj: Trajectory) -> Figure:
     rows = thin_rows(len(traj))
     robots = pick_robots(n)
     t = traj.t[rows]
-    gaps = np.degrees(_nearest_gap_rows(traj.w[rows], traj.period, robots))
+    gaps = np.degrees(nearest_gap(traj.w[rows], traj.period)[:, robots])
     for k, i in enumerate(robots):
         ax.plot(t, gaps[:, k], color=colors[i], linewidth=1.0, label=_robot_label(traj, i))
     sp = traj.scenario.spacing
