@@ -673,6 +673,8 @@ def _scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
             raise ConfigError(
                 k, f"unknown key{_suggest(k, allowed)} (allowed: {', '.join(allowed)})"
             )
+    if "name" not in data:
+        raise ConfigError("name", "is required")
     path = _path_from_dict(_table(data, "path", True))
     control = _init(
         Control,
@@ -688,8 +690,6 @@ def _scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     rob = _take(_table(data, "robots", True), "robots", [f.name for f in fields(Robots)])
     robots = _init(Robots, "robots", rob)
     top = {k: data[k] for k in _TOP if k in data}
-    if "name" not in top:
-        raise ConfigError("name", "is required")
     return Scenario(
         path=path, control=control, spacing=spacing, target=target, robots=robots, **top
     )

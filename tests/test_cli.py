@@ -1,0 +1,101 @@
+"""The platoon command, end to end."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import platoon
+from platoon.cli import main
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "platoon.cli", *args], capture_output=True, text=True, timeout=120
+    )
+
+
+def test_run_writes_arrays_csvs_figures_and_summary(tmp_path):
+    out = tmp_path / "run"
+    proc = _run("run", "reference-circle-3", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    names = {p.name for p in out.iterdir()}
+    assert {"trajectory.npz", "scenario.toml", "robot0.csv", "robot1.csv", "robot2.csv"} <= names
+    assert {"paths.png", "repulsion.png", "gaps.png", "path_error.png"} <= names
+    for png in ("paths.png", "repulsion.png", "gaps.png", "path_error.png"):
+        data = (out / png).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    with np.load(out / "trajectory.npz") as z:
+        assert z["t"].shape == (1000,)
+        assert z["x"].shape == (1000, 3, 2) and z["path_error"].shape == (1000, 3, 2)
+        assert z["w"].shape == (1000, 3) and z["repulsion"].shape == (1000, 3)
+        assert z["w_star"].shape == (1000,)
+    resolved = (out / "scenario.toml").read_text()
+    assert "C = 0.38197" in resolved and "R = 0.785398" in resolved  # derived values written out
+    csv = np.loadtxt(out / "robot1.csv", delimiter=",")
+    assert csv.shape == (1000, 6)
+    # The summary is printed: the platoon ordered at 30 degrees.
+    assert "30.000, 30.000 deg" in proc.stdout and "settled" in proc.stdout
+    show = _run("show", str(out))
+    assert show.returncode == 0 and "30.000, 30.000 deg" in show.stdout
+
+
+def test_defaults_overrides_and_listing(tmp_path, capsys):
+    assert (
+        main(["run", "--out", str(tmp_path), "--steps", "50", "--integrator", "rk4", "--no-plots"])
+        == 0
+    )
+    traj = platoon.load_trajectory(tmp_path)
+    assert traj.scenario.name == "reference-circle-3"  # the default scenario
+    assert traj.scenario.integrator == "rk4" and len(traj) == 51
+    assert not (tmp_path / "paths.png").exists()
+    capsys.readouterr()
+    assert main(["scenarios"]) == 0
+    listing = capsys.readouterr().out
+    for name in platoon.builtin_scenarios():
+        assert name in listing
+
+
+@pytest.mark.parametrize(
+    ("content", "needle"),
+    [
+        ('name = "x"\ndt = = 1\n', "malformed TOML"),
+        ("", "name: is required"),
+        ('name = "x"\nstpes = 3\n', "did you mean 'steps'"),
+    ],
+)
+def test_bad_input_is_one_line_and_status_2(tmp_path, content, needle):
+    f = tmp_path / "bad.toml"
+    f.write_text(content)
+    proc = _run("run", str(f), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("platoon: error: ")
+    assert needle in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_unknown_scenario_and_bad_flags():
+    proc = _run("run", "no-such-scenario")
+    assert proc.returncode == 2 and "no file or built-in scenario" in proc.stderr
+    proc = _run("run", "--integrator", "rk45")
+    assert proc.returncode == 2 and "invalid choice" in proc.stderr
+    proc = _run("run", "--steps", "0")
+    assert proc.returncode == 2 and "steps: must be an integer >= 1" in proc.stderr
+    proc = _run("show", "/nonexistent/dir")
+    assert proc.returncode == 2 and "not a platoon run directory" in proc.stderr
+
+
+def test_warnings_are_printed_not_raised(tmp_path):
+    proc = _run("run", "reference-circle-2", "--steps", "20", "--out", str(tmp_path), "--no-plots")
+    assert proc.returncode == 0 and "platoon: warning" not in proc.stderr
+    f = tmp_path / "unstable.toml"
+    sc = platoon.load_scenario("reference-circle-2").with_(
+        path=platoon.Circle(radius=4.6), steps=20
+    )
+    f.write_text(sc.to_toml())
+    proc = _run("run", str(f), "--out", str(tmp_path / "u"), "--no-plots")
+    assert proc.returncode == 0
+    assert "platoon: warning: Euler is unstable here" in proc.stderr
