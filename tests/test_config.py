@@ -245,3 +245,13 @@ def test_generated_layouts():
     with pytest.raises(ConfigError) as e:
         platoon.Robots(count=3, box=[[1, 0], [0, 1]])
     assert e.value.field == "robots.box[0]"
+
+
+def test_toml_writer_escapes_strings_and_keeps_numbers_exact():
+    sc = platoon.load_scenario("reference-circle-2").with_(
+        description='quotes " and \\ backslash, ünïcode, tab\there', dt=0.1 + 1e-17 * 3
+    )
+    back = platoon.Scenario.from_toml(sc.to_toml())
+    assert back.description == sc.description
+    assert back.dt == sc.dt
+    assert back.to_dict() == sc.to_dict()

@@ -8,6 +8,7 @@ angle field also accepts a ``*_deg`` twin (``d_opt_deg = 30``).
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -18,8 +19,6 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-import tomli_w
-
 from . import _core
 from .errors import ConfigError
 
@@ -573,7 +572,7 @@ class Scenario:
 
     def to_toml(self, *, resolved: bool = False) -> str:
         """The scenario as a TOML document (see ``docs/scenario.md``)."""
-        return tomli_w.dumps(self.to_dict(resolved=resolved))
+        return dump_toml(self.to_dict(resolved=resolved))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Scenario:
@@ -588,6 +587,45 @@ class Scenario:
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(source, f"malformed TOML: {e}") from None
         return _scenario_from_dict(data)
+
+
+# --------------------------------------------------------------------------- writing TOML
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)  # JSON escapes are valid TOML basic strings
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple)):
+        if v and isinstance(v[0], (list, tuple)):  # a matrix: one row per line
+            return "[\n" + "".join(f"    {_toml_value(row)},\n" for row in v) + "]"
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _toml_key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+
+
+def dump_toml(data: Mapping[str, Any]) -> str:
+    """Writes scenario tables as compact TOML: scalars first, then one ``[table]`` each."""
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data.items() if not _is_table(v)]
+    for k, v in data.items():
+        if _is_table(v):
+            lines += ["", f"[{_toml_key(k)}]"]
+            lines += [f"{_toml_key(kk)} = {_toml_value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _is_table(v: Any) -> bool:
+    return isinstance(v, Mapping)
 
 
 # --------------------------------------------------------------------------- parsing tables
