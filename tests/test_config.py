@@ -7,8 +7,9 @@ import math
 import tomllib
 
 import numpy as np
-import platoon
 import pytest
+
+import platoon
 from platoon import ConfigError
 
 BASE = """

@@ -7,8 +7,9 @@ import math
 import warnings
 
 import numpy as np
-import platoon
 import pytest
+
+import platoon
 from platoon import _core
 
 DEG = math.pi / 180

@@ -6,8 +6,9 @@ import itertools
 import math
 
 import numpy as np
-import platoon
 import pytest
+
+import platoon
 from platoon.metrics import circular_order, nearest_gap, sorted_gaps
 
 TAU = 2 * math.pi

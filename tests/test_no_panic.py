@@ -7,6 +7,7 @@ import math
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from platoon import ConfigError, _core
 
 PATH_KEYS = [

@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import platoon
 import pytest
+
+import platoon
 from platoon import ConfigError
 
 PATHS = [

@@ -8,9 +8,10 @@ import subprocess
 import sys
 
 import numpy as np
-import platoon
 import pytest
 from matplotlib.figure import Figure
+
+import platoon
 from platoon import plot
 from platoon.metrics import nearest_gap
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import platoon
 import pytest
+
+import platoon
 
 
 def test_reference_circle_2_reproduces_the_published_log(reference_dir):

@@ -11,8 +11,9 @@ import sys
 import time
 
 import numpy as np
-import platoon
 import pytest
+
+import platoon
 
 
 def test_save_and_load_round_trip(tmp_path):
