@@ -20,6 +20,8 @@ python -m pip install -q -e ".[test]"
 echo "== ruff"
 ruff check python tests benches
 ruff format --check python tests benches
+echo "== stubtest (the hand-written _core.pyi against the built module)"
+python -m mypy.stubtest platoon._core
 echo "== pytest"
 python -m pytest -q tests
 python -m pytest -q --doctest-modules python/platoon
