@@ -14,6 +14,7 @@ pub mod path;
 pub mod repulsion;
 pub mod sim;
 pub mod target;
+pub mod world;
 
 #[cfg(feature = "python")]
 pub mod python;

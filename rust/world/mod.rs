@@ -1,0 +1,1 @@
+//! The world: parry2d obstacles and robot bodies, laser scans, collisions.
