@@ -21,13 +21,14 @@ from numpy_dgvf import NumpyPlatoon, circle, figure_eight
 
 
 def scenario(n: int, kind: str, steps: int) -> platoon.Scenario:
-    """N robots spread evenly with gaps near d_opt, on a circle or the figure eight."""
+    """N robots spread evenly with gaps near d_opt, on a circle or the figure eight; D scales
+    with d_opt so the gaps' dynamics stay stable (see the spacing warning)."""
     gap = 2 * math.pi / n
     path = platoon.Circle(radius=2.0) if kind == "circle" else platoon.Lissajous(a=2.0, b=0.5)
     return platoon.Scenario(
         name=f"bench-{kind}-{n}",
         path=path,
-        control=platoon.Control(k=1.5, speed=1.0, kw=0.8, D=1.0),
+        control=platoon.Control(k=1.5, speed=1.0, kw=0.8, D=min(1.0, 0.9 * gap)),
         spacing=platoon.Spacing(d_opt=0.9 * gap, r=0.5 * gap, r_top=0.1 * gap),
         robots=platoon.Robots(count=n, layout="on_path", spread="even"),
         steps=steps,
@@ -46,21 +47,22 @@ def best(fn, repeat: int) -> float:
     return min(times)
 
 
-def bench(n: int, kind: str, steps: int, repeat: int) -> tuple[float, float]:
-    """(core, numpy) robot-steps per second for one size."""
+def bench(n: int, kind: str, steps: int, repeat: int) -> tuple[float, float, float]:
+    """(core serial, core 2 threads, numpy) robot-steps per second for one size."""
     sc = scenario(n, kind, steps)
     x0, w0 = sc.initial_state
-    platoon.simulate(sc)  # warm up
-    t_core = best(lambda: platoon.simulate(sc, progress=False), repeat)
+    platoon.simulate(sc, threads=1)  # warm up
+    t1 = best(lambda: platoon.simulate(sc, progress=False, threads=1), repeat)
+    t2 = best(lambda: platoon.simulate(sc, progress=False, threads=2), repeat)
     s = sc.spacing
     ref = NumpyPlatoon(
         path=circle(2.0) if kind == "circle" else figure_eight(2.0, 0.5),
-        k=1.5, speed=1.0, kw=0.8, D=1.0, C=sc.coordination_gain,
+        k=1.5, speed=1.0, kw=0.8, D=sc.control.D, C=sc.coordination_gain,
         r=s.r, r_top=s.r_top, R=s.R, dt=0.05,
     )  # fmt: skip
     np_steps = max(1, min(steps, 2_000_000 // (n * 40) + 1))
     t_np = best(lambda: ref.run(x0.copy(), w0.copy(), 0.0, np_steps), repeat)
-    return n * steps / t_core, n * np_steps / t_np
+    return n * steps / t1, n * steps / t2, n * np_steps / t_np
 
 
 def main() -> None:
@@ -72,14 +74,16 @@ def main() -> None:
     print(
         f"platoon {platoon.__version__}, numpy {np.__version__}, {platform.processor() or platform.machine()}"
     )
-    print(
-        f"{'path':10s} {'N':>8s} {'core [robot-steps/s]':>22s} {'numpy [robot-steps/s]':>22s} {'ratio':>8s}"
-    )
+    print("robot-steps per second; ratios: serial core / NumPy, and 2 threads / serial")
+    head = ("path", "N", "core 1 thread", "core 2 threads", "NumPy", "vs NumPy", "2t/1t")
+    print("{:10s} {:>8s} {:>14s} {:>15s} {:>10s} {:>9s} {:>6s}".format(*head))
     for kind in ("circle", "lissajous"):
         for n in sizes:
             steps = max(10, min(20_000, 2_000_000 // n))
-            core, ref = bench(n, kind, steps, 3 if n < 100_000 else 1)
-            print(f"{kind:10s} {n:8d} {core:22.3e} {ref:22.3e} {core / ref:8.1f}")
+            one, two, ref = bench(n, kind, steps, 3 if n < 100_000 else 1)
+            print(
+                f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}"
+            )
     sc = platoon.load_scenario("reference-circle-3")
     platoon.simulate(sc)
     t = best(lambda: platoon.simulate(sc, progress=False), 50)

@@ -1,9 +1,10 @@
 //! The DGVF law: the velocity of every robot and of its virtual coordinate.
 
 use crate::math::{wrapped_diff, Real, Vector};
-use crate::neighbors::repulsion_sums_sorted;
+use crate::neighbors::Neighborhood;
 use crate::path::Path;
 use crate::repulsion::Repulsion;
+use rayon::prelude::*;
 use std::sync::Arc;
 
 /// Gains of the DGVF law.
@@ -33,7 +34,7 @@ pub struct Velocities<const D: usize> {
     /// Path error phi_i = x_i - f(w_i).
     pub phi: Vec<Vector<D>>,
     /// Robots sorted by w at the last evaluation, repaired at the next.
-    pub order: Vec<usize>,
+    pub hood: Neighborhood,
 }
 
 impl<const D: usize> Velocities<D> {
@@ -44,7 +45,7 @@ impl<const D: usize> Velocities<D> {
             uw: vec![0.0; n],
             repulsion: vec![0.0; n],
             phi: vec![Vector::<D>::zeros(); n],
-            order: Vec::new(),
+            hood: Neighborhood::default(),
         }
     }
 }
@@ -69,21 +70,50 @@ impl<const D: usize> Field<D> {
     /// Evaluates, for every robot i, from the states of all robots:
     /// u_j = s f_j'(w_i) - k_j phi_j and
     /// u_w = s + sum_j k_j phi_j f_j'(w_i) - C Kw wrap(w_i - w*) + Kw D mu_i.
-    pub fn velocities(&self, x: &[Vector<D>], w: &[Real], w_star: Real, out: &mut Velocities<D>) {
+    ///
+    /// With `parallel`, robots are split across the current rayon pool; every robot's numbers
+    /// are computed the same way either way, so results are bit-identical.
+    pub fn velocities(
+        &self,
+        x: &[Vector<D>],
+        w: &[Real],
+        w_star: Real,
+        out: &mut Velocities<D>,
+        parallel: bool,
+    ) {
         let g = &self.gains;
         let period = self.period();
-        repulsion_sums_sorted(w, period, &self.repulsion, &mut out.order, &mut out.repulsion);
+        let Velocities { ux, uw, repulsion, phi, hood } = out;
+        hood.prepare(w, period, &self.repulsion);
+        let hood = &*hood;
         let rep_scale = g.kw * g.d;
         let att_scale = g.c * g.kw;
-        for i in 0..w.len() {
+        let robot = |i: usize, ux: &mut Vector<D>, uw: &mut Real, rep: &mut Real, phi: &mut Vector<D>| {
             let (f, df) = self.path.eval(w[i]);
-            let phi = x[i] - f;
-            let kphi = g.k.component_mul(&phi);
-            out.ux[i] = df * g.speed - kphi;
-            let rep = rep_scale * out.repulsion[i];
-            out.repulsion[i] = rep;
-            out.uw[i] = g.speed + kphi.dot(&df) - att_scale * wrapped_diff(w[i], w_star, period) + rep;
-            out.phi[i] = phi;
+            let e = x[i] - f;
+            let kphi = g.k.component_mul(&e);
+            *ux = df * g.speed - kphi;
+            *rep = rep_scale * hood.sum(i, w, period, &self.repulsion);
+            *uw = g.speed + kphi.dot(&df) - att_scale * wrapped_diff(w[i], w_star, period) + *rep;
+            *phi = e;
+        };
+        if parallel {
+            ux.par_iter_mut()
+                .zip(uw.par_iter_mut())
+                .zip(repulsion.par_iter_mut())
+                .zip(phi.par_iter_mut())
+                .enumerate()
+                .with_min_len(PAR_CHUNK)
+                .for_each(|(i, (((a, b), c), d))| robot(i, a, b, c, d));
+        } else {
+            for (i, (((a, b), c), d)) in
+                ux.iter_mut().zip(uw.iter_mut()).zip(repulsion.iter_mut()).zip(phi.iter_mut()).enumerate()
+            {
+                robot(i, a, b, c, d);
+            }
         }
     }
 }
+
+/// Robots per parallel task: large enough that scheduling costs vanish next to the work.
+pub const PAR_CHUNK: usize = 1024;

@@ -26,9 +26,10 @@ impl Integrator {
     }
 }
 
-use crate::field::{Field, Velocities};
+use crate::field::{Field, Velocities, PAR_CHUNK};
 use crate::math::{wrap, Real, Vector};
 use crate::target::SharedTarget;
+use rayon::prelude::*;
 
 /// The DGVF state of a platoon: positions, virtual coordinates and the target.
 #[derive(Debug, Clone, PartialEq)]
@@ -68,16 +69,44 @@ impl<const D: usize> Rk4Scratch<D> {
     }
 }
 
+/// Applies `update` to every robot's (x, w) with its index, in parallel when asked; returns
+/// whether every new value is finite.
+fn update_robots<const D: usize>(
+    state: &mut State<D>,
+    parallel: bool,
+    update: impl Fn(usize, &mut Vector<D>, &mut Real) + Sync,
+) -> bool {
+    let one = |(i, (x, w)): (usize, (&mut Vector<D>, &mut Real))| {
+        update(i, x, w);
+        w.is_finite() && x.iter().all(|c| c.is_finite())
+    };
+    if parallel {
+        state
+            .x
+            .par_iter_mut()
+            .zip(state.w.par_iter_mut())
+            .enumerate()
+            .with_min_len(PAR_CHUNK)
+            .map(one)
+            .reduce(|| true, |a, b| a && b)
+    } else {
+        // Not `all`: it would stop updating at the first non-finite robot.
+        let mut finite = true;
+        for item in state.x.iter_mut().zip(state.w.iter_mut()).enumerate() {
+            finite &= one(item);
+        }
+        finite
+    }
+}
+
 /// One Euler step from `state`, whose velocities `v` were evaluated already. Returns whether
 /// every new value is finite.
-pub fn euler_step<const D: usize>(state: &mut State<D>, v: &Velocities<D>, dt: Real) -> bool {
+pub fn euler_step<const D: usize>(state: &mut State<D>, v: &Velocities<D>, dt: Real, parallel: bool) -> bool {
     let period = state.target.period;
-    let mut finite = true;
-    for i in 0..state.w.len() {
-        state.x[i] += v.ux[i] * dt;
-        state.w[i] = wrap_opt(state.w[i] + wrap_opt(dt * v.uw[i], period), period);
-        finite &= state.w[i].is_finite() && state.x[i].iter().all(|c| c.is_finite());
-    }
+    let finite = update_robots(state, parallel, |i, x, w| {
+        *x += v.ux[i] * dt;
+        *w = wrap_opt(*w + wrap_opt(dt * v.uw[i], period), period);
+    });
     state.target.w_star = state.target.advanced(dt);
     finite
 }
@@ -90,29 +119,33 @@ pub fn rk4_step<const D: usize>(
     k1: &Velocities<D>,
     dt: Real,
     s: &mut Rk4Scratch<D>,
+    parallel: bool,
 ) -> bool {
-    let n = state.w.len();
     let period = state.target.period;
-    let [k2, k3, k4] = &mut s.k;
+    let Rk4Scratch { k: [k2, k3, k4], x: sx, w: sw } = s;
     // Stage states are left unwrapped: f is periodic and every difference in w is wrapped.
     let mut stage = |h: Real, from: &Velocities<D>, into: &mut Velocities<D>| {
-        for i in 0..n {
-            s.x[i] = state.x[i] + from.ux[i] * h;
-            s.w[i] = state.w[i] + from.uw[i] * h;
+        let fill = |(i, (x, w)): (usize, (&mut Vector<D>, &mut Real))| {
+            *x = state.x[i] + from.ux[i] * h;
+            *w = state.w[i] + from.uw[i] * h;
+        };
+        if parallel {
+            sx.par_iter_mut().zip(sw.par_iter_mut()).enumerate().with_min_len(PAR_CHUNK).for_each(fill);
+        } else {
+            sx.iter_mut().zip(sw.iter_mut()).enumerate().for_each(fill);
         }
-        field.velocities(&s.x, &s.w, state.target.advanced(h), into);
+        field.velocities(sx, sw, state.target.advanced(h), into, parallel);
     };
     stage(0.5 * dt, k1, k2);
     stage(0.5 * dt, k2, k3);
     stage(dt, k3, k4);
+    let (k2, k3, k4) = (&*k2, &*k3, &*k4);
     let sixth = dt / 6.0;
-    let mut finite = true;
-    for i in 0..n {
-        state.x[i] += (k1.ux[i] + (k2.ux[i] + k3.ux[i]) * 2.0 + k4.ux[i]) * sixth;
+    let finite = update_robots(state, parallel, |i, x, w| {
+        *x += (k1.ux[i] + (k2.ux[i] + k3.ux[i]) * 2.0 + k4.ux[i]) * sixth;
         let dw = (k1.uw[i] + 2.0 * (k2.uw[i] + k3.uw[i]) + k4.uw[i]) * sixth;
-        state.w[i] = wrap_opt(state.w[i] + wrap_opt(dw, period), period);
-        finite &= state.w[i].is_finite() && state.x[i].iter().all(|c| c.is_finite());
-    }
+        *w = wrap_opt(*w + wrap_opt(dw, period), period);
+    });
     state.target.w_star = state.target.advanced(dt);
     finite
 }

@@ -13,7 +13,20 @@ pub type Vector<const D: usize> = nalgebra::SVector<Real, D>;
 /// what the reference's subtract-a-turn loop computes, so reference logs are reproduced bit-near.
 #[inline]
 pub fn wrap(a: Real, period: Real) -> Real {
-    a - period * (a / period).round()
+    let half = 0.5 * period;
+    // Up to one turn off (every step of a run), a compare and a subtraction instead of a
+    // division and a rounding; the same result but within an ulp of +-period/2.
+    if a.abs() <= period {
+        if a >= half {
+            a - period
+        } else if a <= -half {
+            a + period
+        } else {
+            a
+        }
+    } else {
+        a - period * (a / period).round()
+    }
 }
 
 /// Difference `a - b` on a path: circular for closed paths (`Some(period)`), plain otherwise.
@@ -29,6 +42,21 @@ pub fn wrapped_diff(a: Real, b: Real, period: Option<Real>) -> Real {
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+
+    #[test]
+    fn fast_wrap_equals_the_rounding_form() {
+        let mut seed = 7u64;
+        for p in [2.0 * PI, 1.0, 3.7] {
+            for _ in 0..100_000 {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let a = ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 6.0 * p;
+                assert_eq!(wrap(a, p).to_bits(), (a - p * (a / p).round()).to_bits(), "{a} {p}");
+            }
+            for a in [0.5 * p, -0.5 * p, p, -p, 0.0, 1.5 * p] {
+                assert_eq!(wrap(a, p).to_bits(), (a - p * (a / p).round()).to_bits(), "{a} {p}");
+            }
+        }
+    }
 
     #[test]
     fn wrap_maps_into_half_open_turn() {

@@ -42,67 +42,128 @@ pub fn repulsion_sums(w: &[Real], period: Option<Real>, rep: &Repulsion, mu: &mu
 /// summation order); larger ones walk the sorted order.
 pub const BRUTE_FORCE_MAX: usize = 32;
 
-/// Writes mu_i for every robot into `mu`, visiting only the robots within R of each one.
-///
-/// `order` holds the robots sorted by w from the previous call (any permutation, or empty):
-/// it is repaired by insertion sort, which costs O(N) once a platoon has formed, and rebuilt
-/// by a full sort when the order is scrambled. Results equal [`repulsion_sums`] up to the
-/// order of summation.
+/// The sorted order of w, kept between evaluations so that it can be repaired cheaply, and the
+/// rank of every robot in it. Once prepared, each robot's sum is independent of the others',
+/// so sums can be computed in any order or in parallel with bit-identical results.
+#[derive(Debug, Clone, Default)]
+pub struct Neighborhood {
+    order: Vec<usize>,
+    rank: Vec<usize>,
+    sorted: bool,
+}
+
+impl Neighborhood {
+    /// Sorts the robots by w (repairing the previous order) when the platoon is large enough
+    /// for the sorted walk to pay.
+    pub fn prepare(&mut self, w: &[Real], period: Option<Real>, rep: &Repulsion) {
+        let n = w.len();
+        self.sorted = n > BRUTE_FORCE_MAX && period.is_none_or(|p| 2.0 * rep.big_r < p);
+        if !self.sorted {
+            return;
+        }
+        sort_by_w(w, &mut self.order, period.is_some());
+        self.rank.resize(n, 0);
+        for (p, &i) in self.order.iter().enumerate() {
+            self.rank[i] = p;
+        }
+    }
+
+    /// mu_i of robot `i`: the sum over robots within R, walking the sorted order both ways
+    /// (or all pairs for small platoons). Requires [`Neighborhood::prepare`] on the same `w`.
+    #[inline]
+    pub fn sum(&self, i: usize, w: &[Real], period: Option<Real>, rep: &Repulsion) -> Real {
+        let wi = w[i];
+        let term = |k: usize, d: Real| {
+            let a = rep.alpha(d.abs());
+            if a != 0.0 {
+                a * direction(d, i, k)
+            } else {
+                0.0
+            }
+        };
+        if !self.sorted {
+            return (0..w.len()).filter(|&k| k != i).map(|k| term(k, wrapped_diff(wi, w[k], period))).sum();
+        }
+        let n = w.len();
+        let p = self.rank[i];
+        let big_r = rep.big_r;
+        let per = period.unwrap_or(0.0);
+        let closed = period.is_some();
+        let mut sum = 0.0;
+        // Behind, then ahead, around the seam on a closed path (2R < period: no robot twice).
+        // The walk's distance is the wrapped difference itself, to the bit: w_i - w_k
+        // (+ period past the seam) is what `wrap` computes for differences within R.
+        let mut q = p;
+        for _ in 1..n {
+            let seam = if q == 0 {
+                if !closed {
+                    break;
+                }
+                q = n;
+                per
+            } else {
+                0.0
+            };
+            q -= 1;
+            let k = self.order[q];
+            let d = wi - w[k] + if seam != 0.0 || q > p { per } else { 0.0 };
+            if d > big_r {
+                break;
+            }
+            sum += term(k, d);
+        }
+        let mut q = p;
+        for _ in 1..n {
+            q += 1;
+            if q == n {
+                if !closed {
+                    break;
+                }
+                q = 0;
+            }
+            let k = self.order[q];
+            let ahead = w[k] - wi + if q < p { per } else { 0.0 };
+            if ahead > big_r {
+                break;
+            }
+            sum += term(k, -ahead);
+        }
+        sum
+    }
+}
+
+/// Writes mu_i for every robot into `mu` through a [`Neighborhood`] (serial convenience).
 pub fn repulsion_sums_sorted(
     w: &[Real],
     period: Option<Real>,
     rep: &Repulsion,
-    order: &mut Vec<usize>,
+    hood: &mut Neighborhood,
     mu: &mut [Real],
 ) {
-    let n = w.len();
-    let big_r = rep.big_r;
-    if n <= BRUTE_FORCE_MAX || period.is_some_and(|p| 2.0 * big_r >= p) {
-        repulsion_sums(w, period, rep, mu);
-        return;
-    }
-    sort_by_w(w, order);
-    mu.iter_mut().for_each(|m| *m = 0.0);
-    let wrapped = |a: usize| a % n;
-    for p in 0..n {
-        let i = order[p];
-        let wi = w[i];
-        // Forward: robots ahead in sorted order (around the circle on closed paths).
-        for step in 1..n {
-            let q = p + step;
-            let (k, ahead) = match period {
-                Some(per) => {
-                    let k = order[wrapped(q)];
-                    (k, w[k] - wi + if q >= n { per } else { 0.0 })
-                }
-                None if q < n => (order[q], w[order[q]] - wi),
-                None => break,
-            };
-            if ahead > big_r {
-                break;
-            }
-            let d = wrapped_diff(wi, w[k], period);
-            let a = rep.alpha(d.abs());
-            if a != 0.0 {
-                mu[i] += a * direction(d, i, k);
-                mu[k] += a * direction(-d, k, i);
-            }
-        }
+    hood.prepare(w, period, rep);
+    for (i, m) in mu.iter_mut().enumerate() {
+        *m = hood.sum(i, w, period, rep);
     }
 }
 
 /// Sorts `order` (robot indices) by w, ties by index; repairs a nearly sorted order in O(N).
-fn sort_by_w(w: &[Real], order: &mut Vec<usize>) {
+///
+/// On a closed path robots crossing the seam at +-period/2 jump from one end of the order to
+/// the other; the previous order is first rotated to start at the smallest w, which undoes
+/// that jump, so the insertion sort only sees local swaps.
+fn sort_by_w(w: &[Real], order: &mut Vec<usize>, circular: bool) {
     let n = w.len();
-    let key = |i: usize| (w[i], i);
-    let less = |a: usize, b: usize| {
-        let (ka, kb) = (key(a), key(b));
-        ka.0 < kb.0 || (ka.0 == kb.0 && ka.1 < kb.1)
-    };
+    let less = |a: usize, b: usize| w[a] < w[b] || (w[a] == w[b] && a < b);
+    let full =
+        |order: &mut Vec<usize>| order.sort_unstable_by(|&a, &b| w[a].total_cmp(&w[b]).then(a.cmp(&b)));
     if order.len() != n {
         *order = (0..n).collect();
-        order.sort_unstable_by(|&a, &b| w[a].total_cmp(&w[b]).then(a.cmp(&b)));
+        full(order);
         return;
+    }
+    if circular && n > 1 {
+        let start = (0..n).min_by(|&a, &b| w[order[a]].total_cmp(&w[order[b]]).then(order[a].cmp(&order[b])));
+        order.rotate_left(start.unwrap_or(0));
     }
     // Insertion sort with a budget: a formed platoon needs a few swaps per step at most.
     let budget = 4 * n;
@@ -115,7 +176,7 @@ fn sort_by_w(w: &[Real], order: &mut Vec<usize>) {
             moves += 1;
         }
         if moves > budget {
-            order.sort_unstable_by(|&a, &b| w[a].total_cmp(&w[b]).then(a.cmp(&b)));
+            full(order);
             return;
         }
     }
@@ -171,8 +232,8 @@ mod tests {
                 }
                 let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
                 repulsion_sums(&w, period, &rep, &mut a);
-                let mut order = Vec::new();
-                repulsion_sums_sorted(&w, period, &rep, &mut order, &mut b);
+                let mut hood = Neighborhood::default();
+                repulsion_sums_sorted(&w, period, &rep, &mut hood, &mut b);
                 for i in 0..n {
                     assert!((a[i] - b[i]).abs() < 1e-12, "case {case} n {n} robot {i}: {} vs {}", a[i], b[i]);
                 }
@@ -181,11 +242,11 @@ mod tests {
                     *wi += (lcg(&mut seed) - 0.5) * 0.01;
                 }
                 repulsion_sums(&w, period, &rep, &mut a);
-                repulsion_sums_sorted(&w, period, &rep, &mut order, &mut b);
+                repulsion_sums_sorted(&w, period, &rep, &mut hood, &mut b);
                 for i in 0..n {
                     assert!((a[i] - b[i]).abs() < 1e-12);
                 }
-                assert!(order.windows(2).all(|p| w[p[0]] <= w[p[1]]));
+                assert!(hood.order.windows(2).all(|p| w[p[0]] <= w[p[1]]));
             }
         }
     }

@@ -161,3 +161,36 @@ def test_open_path_platoon_orders_along_a_line():
     np.testing.assert_allclose(platoon.metrics.sorted_gaps(traj.w[-1], None), 0.6, atol=1e-6)
     # No wrapping on an open path: w* grew without bound.
     assert traj.w_star[-1] == pytest.approx(0.5 * 150.0, rel=1e-12)
+
+
+def _dense(n, D, dt=0.05):
+    gap = 2 * math.pi / n
+    return platoon.Scenario(
+        name="dense",
+        path=platoon.Circle(radius=2.0),
+        control=platoon.Control(k=1.5, speed=1.0, kw=0.8, D=D),
+        spacing=platoon.Spacing(d_opt=0.9 * gap, r=0.5 * gap, r_top=0.1 * gap),
+        robots=platoon.Robots(count=n, layout="on_path"),
+        steps=300,
+        dt=dt,
+    )
+
+
+def test_spacing_instability_warning():
+    # D = 1 with gaps of 0.7 degrees: the gaps' dynamics are far too stiff for Euler at 0.05 s,
+    # and the order scrambles; D scaled with d_opt keeps them tame.
+    n = 500
+    with pytest.warns(platoon.PlatoonWarning, match="unstable at the desired spacing"):
+        stiff = platoon.simulate(_dense(n, D=1.0))
+    gap = 2 * math.pi / n
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tame = platoon.simulate(_dense(n, D=0.9 * gap))
+    assert platoon.metrics.summary(tame).order_settled
+    assert not platoon.metrics.summary(stiff).order_settled
+
+
+def test_rate_of_w_survives_coarse_recording():
+    sc = platoon.load_scenario("reference-circle-3").with_(steps=2000, record_every=97)
+    s = platoon.metrics.summary(platoon.simulate(sc))  # rows 9.7 rad of w apart
+    assert s.w_rate == pytest.approx(-1.0, abs=1e-4)

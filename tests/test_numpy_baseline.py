@@ -15,6 +15,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
 from numpy_dgvf import NumpyPlatoon, circle, figure_eight
 
 
+# The 300-robot case is deliberately stiff (D = 1 with 1.2-degree gaps: the spacing warning
+# fires and the platoon scrambles), which exercises reorderings; only one-step agreement counts.
+@pytest.mark.filterwarnings("ignore:Euler is unstable at the desired spacing")
 @pytest.mark.parametrize("n", [3, 40, 300])
 @pytest.mark.parametrize("kind", ["circle", "lissajous"])
 def test_core_equals_numpy_baseline(n, kind):

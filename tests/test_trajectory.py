@@ -91,6 +91,7 @@ radius = 2.0
 [control]
 k = 1.0
 speed = 0.5
+D = {0.9 * d!r}
 [spacing]
 d_opt = {0.9 * d!r}
 r = {0.5 * d!r}

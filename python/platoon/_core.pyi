@@ -49,6 +49,7 @@ class Simulation:
         r_top: float,
         R: float,
         alpha_max: float = 10.0,
+        threads: int | None = None,
     ) -> Simulation: ...
     @property
     def robots(self) -> int:

@@ -50,7 +50,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         from .simulate import simulate
 
-        traj = simulate(scenario, progress=progress)
+        traj = simulate(scenario, progress=progress, threads=args.threads)
     except SimulationInterrupted as stop:
         _write_outputs(stop.trajectory, out, plots=False)
         print(
@@ -97,6 +97,9 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--steps", type=int, help="override the number of steps")
     run.add_argument("--integrator", choices=["euler", "rk4"], help="override the integrator")
     run.add_argument("--no-plots", action="store_true", help="skip the figures")
+    run.add_argument(
+        "--threads", type=int, help="worker threads for large platoons (default: all cores)"
+    )
     bar = run.add_mutually_exclusive_group()
     bar.add_argument("--progress", dest="progress", action="store_true", default=None)
     bar.add_argument("--no-progress", dest="progress", action="store_false")

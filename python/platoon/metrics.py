@@ -146,12 +146,21 @@ def summary(
     else:
         converged_at = None
     order = circular_order(traj.w, period)
-    settled = bool(np.all(order[first_tail:] == order[-1]))
+    if period is None:
+        settled = bool(np.all(order[first_tail:] == order[-1]))
+    else:
+        # Who follows whom, which does not depend on where the listing starts.
+        tail = np.argsort(traj.w[first_tail:], axis=1, kind="stable")
+        succ = np.empty_like(tail)
+        np.put_along_axis(succ, tail, np.roll(tail, -1, axis=1), axis=1)
+        settled = bool(np.all(succ == succ[-1]))
     span = traj.t[-1] - traj.t[first_tail]
     if span > 0:
-        w_tail = traj.w[first_tail:]
-        unwrapped = np.unwrap(w_tail, axis=0, period=period) if period is not None else w_tail
-        w_rate = float(np.mean((unwrapped[-1] - unwrapped[0]) / span))
+        # Relative to the target, which moves at s exactly: w - w* changes slowly, so unwrapping
+        # it works even when rows are recorded far apart.
+        rel = traj.w[first_tail:] - traj.w_star[first_tail:, None]
+        rel = np.unwrap(rel, axis=0, period=period) if period is not None else rel
+        w_rate = sc.control.speed + float(np.mean((rel[-1] - rel[0]) / span))
     else:
         w_rate = float("nan")
     return Summary(

@@ -11,7 +11,7 @@ from tqdm.auto import tqdm
 
 from . import _core
 from .config import Scenario
-from .errors import PlatoonWarning, SimulationInterrupted
+from .errors import ConfigError, PlatoonWarning, SimulationInterrupted
 from .trajectory import ARRAYS, Trajectory
 
 #: Robot-steps per chunk: small enough that Ctrl-C and the progress bar respond within a
@@ -33,6 +33,27 @@ def max_tangent_norm(scenario: Scenario) -> float:
     return float(np.max(np.linalg.norm(scenario.path.eval(w)[1], axis=1)))
 
 
+def spacing_stiffness(scenario: Scenario) -> float:
+    """Kw (m D |alpha'(d_opt)| + C): the fastest rate of the gaps' linearised dynamics about
+    d_opt (m = 2 for a pair, 4 for the alternating mode of a longer chain), 0 for one robot."""
+    n = scenario.n_robots
+    if n < 2:
+        return 0.0
+    c, s = scenario.control, scenario.spacing
+    h = 1e-6 * s.d_opt
+    a = _core.alpha(
+        c.repulsion,
+        np.array([s.d_opt - h, s.d_opt + h]),
+        r=s.r,
+        r_top=s.r_top,
+        R=s.R,
+        alpha_max=c.alpha_max,
+    )
+    slope = abs(a[1] - a[0]) / (2 * h)
+    m = 2 if n == 2 else 4
+    return c.kw * (m * c.D * slope + scenario.coordination_gain)
+
+
 def check_scenario(scenario: Scenario) -> list[str]:
     """Warnings worth giving before a run (each is also issued as a PlatoonWarning)."""
     msgs = []
@@ -46,6 +67,13 @@ def check_scenario(scenario: Scenario) -> list[str]:
                 f"(1 + {fmax:.4g}^2) = {g:.4g} >= 2; expect a scattered cloud of points instead of "
                 "the path (reduce dt or k, or use integrator = 'rk4')"
             )
+        spacing_gain = spacing_stiffness(scenario) * scenario.dt
+        if spacing_gain >= 2:
+            msgs.append(
+                f"Euler is unstable at the desired spacing: dt Kw (m D |alpha'(d_opt)| + C) = "
+                f"{spacing_gain:.4g} >= 2 (m = 4 for chains, 2 for a pair); gaps will not settle "
+                "(scale D with d_opt, reduce dt or Kw, or use integrator = 'rk4')"
+            )
     period = scenario.path.period
     n, d = scenario.n_robots, scenario.spacing.d_opt
     if period is not None and n * d > period:
@@ -58,7 +86,7 @@ def check_scenario(scenario: Scenario) -> list[str]:
     return msgs
 
 
-def _build(scenario: Scenario, integrator: str) -> Any:
+def _build(scenario: Scenario, integrator: str, threads: int | None = None) -> Any:
     x0, w0 = scenario.initial_state
     c, s = scenario.control, scenario.spacing
     return _core.Simulation(
@@ -79,6 +107,7 @@ def _build(scenario: Scenario, integrator: str) -> Any:
         r_top=s.r_top,
         R=s.R,
         alpha_max=c.alpha_max,
+        threads=threads,
     )
 
 
@@ -88,11 +117,13 @@ def simulate(
     steps: int | None = None,
     integrator: str | None = None,
     progress: bool | None = None,
+    threads: int | None = None,
 ) -> Trajectory:
     """Runs ``scenario`` and returns its :class:`Trajectory`.
 
     ``steps`` and ``integrator`` override the scenario's. ``progress``: True or False forces the
-    progress bar on or off; None shows it for long runs. Ctrl-C stops between chunks and raises
+    progress bar on or off; None shows it for long runs. ``threads``: worker threads for large
+    platoons (None: all cores; 1: serial); the arrays are bit-identical whatever the count. Ctrl-C stops between chunks and raises
     :class:`SimulationInterrupted`, whose ``trajectory`` holds every row computed so far.
 
     >>> import platoon
@@ -108,7 +139,9 @@ def simulate(
     if changes:
         scenario = scenario.with_(**changes)
     check_scenario(scenario)
-    sim = _build(scenario, scenario.integrator)
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ConfigError("threads", f"must be an integer >= 1 or None, got {threads!r}")
+    sim = _build(scenario, scenario.integrator, threads)
     n, total, every = scenario.n_robots, scenario.steps, scenario.record_every
     chunk = max(every, (CHUNK_ROBOT_STEPS // max(n, 1)) // every * every)
     show = progress if progress is not None else n * total >= PROGRESS_ROBOT_STEPS

@@ -33,7 +33,7 @@ impl PySimulation {
     #[new]
     #[pyo3(signature = (
         path, x0, w0, *, w_star0, dt, integrator, k, speed, kw, D, C, d_opt, repulsion, r, r_top, R,
-        alpha_max = 10.0
+        alpha_max = 10.0, threads = None
     ))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
@@ -54,6 +54,7 @@ impl PySimulation {
         r_top: f64,
         R: f64,
         alpha_max: f64,
+        threads: Option<usize>,
     ) -> PyResult<Self> {
         let (w0, _) = array_vec("robots.w", &w0, &[None])?;
         let (x0, _) = array_vec("robots.x", &x0, &[Some(w0.len()), Some(path.path.dim())])?;
@@ -76,6 +77,7 @@ impl PySimulation {
             r_top,
             big_r: R,
             alpha_max,
+            threads,
         };
         Ok(PySimulation { sim: spec.build()? })
     }

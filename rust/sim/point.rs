@@ -47,7 +47,13 @@ pub struct PointSimSpec {
     pub big_r: Real,
     /// Cap of the paper form.
     pub alpha_max: Real,
+    /// Worker threads: `None` for rayon's global pool, `Some(1)` for serial. Results are
+    /// bit-identical whatever the count.
+    pub threads: Option<usize>,
 }
+
+/// Platoons smaller than this step serially: below it, splitting costs more than it saves.
+pub const PARALLEL_MIN_ROBOTS: usize = 4096;
 
 /// Recorded rows of a run, flat and row-major, ready to become numpy arrays.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -102,6 +108,8 @@ pub struct PointSim<const D: usize> {
     vel: Velocities<D>,
     vel_valid: bool,
     rk4: Rk4Scratch<D>,
+    parallel: bool,
+    pool: Option<Arc<rayon::ThreadPool>>,
 }
 
 impl<const D: usize> PointSim<D> {
@@ -158,6 +166,18 @@ impl<const D: usize> PointSim<D> {
             vel: Velocities::new(n),
             vel_valid: false,
             rk4: if spec.integrator == Integrator::Rk4 { Rk4Scratch::new(n) } else { Rk4Scratch::default() },
+            parallel: n >= PARALLEL_MIN_ROBOTS && spec.threads != Some(1),
+            pool: match spec.threads {
+                Some(0) => {
+                    return Err(CoreError::invalid("threads", "must be >= 1 (or unset for all cores)"))
+                }
+                Some(t) if t > 1 && n >= PARALLEL_MIN_ROBOTS => {
+                    Some(Arc::new(rayon::ThreadPoolBuilder::new().num_threads(t).build().map_err(|e| {
+                        CoreError::invalid("threads", format!("cannot start {t} threads: {e}"))
+                    })?))
+                }
+                _ => None,
+            },
         })
     }
 
@@ -179,7 +199,7 @@ impl<const D: usize> PointSim<D> {
     fn ensure_velocities(&mut self) {
         if !self.vel_valid {
             let s = &self.state;
-            self.field.velocities(&s.x, &s.w, s.target.w_star, &mut self.vel);
+            self.field.velocities(&s.x, &s.w, s.target.w_star, &mut self.vel, self.parallel);
             self.vel_valid = true;
         }
     }
@@ -199,6 +219,13 @@ impl<const D: usize> PointSim<D> {
     /// multiple of `record_every`, before stepping from it (so the state after the last step is
     /// left for the next call or [`PointSim::snapshot`]).
     pub fn advance(&mut self, steps: u64, record_every: u64, frames: &mut Frames) -> CoreResult<()> {
+        match self.pool.clone() {
+            Some(pool) => pool.install(|| self.advance_here(steps, record_every, frames)),
+            None => self.advance_here(steps, record_every, frames),
+        }
+    }
+
+    fn advance_here(&mut self, steps: u64, record_every: u64, frames: &mut Frames) -> CoreResult<()> {
         let every = record_every.max(1);
         for _ in 0..steps {
             self.ensure_velocities();
@@ -206,8 +233,10 @@ impl<const D: usize> PointSim<D> {
                 self.record(frames);
             }
             let ok = match self.integrator {
-                Integrator::Euler => euler_step(&mut self.state, &self.vel, self.dt),
-                Integrator::Rk4 => rk4_step(&self.field, &mut self.state, &self.vel, self.dt, &mut self.rk4),
+                Integrator::Euler => euler_step(&mut self.state, &self.vel, self.dt, self.parallel),
+                Integrator::Rk4 => {
+                    rk4_step(&self.field, &mut self.state, &self.vel, self.dt, &mut self.rk4, self.parallel)
+                }
             };
             self.vel_valid = false;
             self.step += 1;
@@ -357,6 +386,7 @@ mod tests {
             r_top: 5.0 * DEG,
             big_r: 45.0 * DEG,
             alpha_max: 10.0,
+            threads: Some(1),
         }
     }
 
@@ -448,5 +478,25 @@ mod tests {
         assert_eq!(field(PointSimSpec { d_opt: 10.0 * DEG, ..base() }), "spacing.d_opt");
         assert_eq!(field(PointSimSpec { kw: -1.0, ..base() }), "control.kw");
         assert_eq!(field(PointSimSpec { c: Some(f64::INFINITY), ..base() }), "control.C");
+    }
+
+    #[test]
+    fn thread_count_does_not_change_a_bit() {
+        let n = PARALLEL_MIN_ROBOTS + 1000;
+        let gap = 2.0 * PI / n as f64;
+        let w0: Vec<f64> =
+            (0..n).map(|i| -PI + gap * i as f64 + 0.3 * gap * ((i * 7919) % 13) as f64 / 13.0).collect();
+        let x0: Vec<f64> = w0.iter().flat_map(|w| [2.1 * w.cos(), 1.9 * w.sin()]).collect();
+        for integrator in [Integrator::Euler, Integrator::Rk4] {
+            let mut s = spec(circle(2.0), x0.clone(), w0.clone(), integrator);
+            (s.d_opt, s.r, s.r_top, s.big_r) = (0.9 * gap, 0.5 * gap, 0.1 * gap, 1.35 * gap);
+            let runs: Vec<Frames> = [Some(1), Some(2), None]
+                .into_iter()
+                .map(|threads| run(&PointSimSpec { threads, ..s.clone() }, 20))
+                .collect();
+            for other in &runs[1..] {
+                assert_eq!(other, &runs[0]);
+            }
+        }
     }
 }
