@@ -19,6 +19,7 @@ from .errors import (
 __version__: str = _core.__version__
 
 from . import metrics
+from .batch import BatchResult, simulate_batch
 from .config import (
     Circle,
     Control,
@@ -41,6 +42,7 @@ from .simulate import simulate
 from .trajectory import Trajectory, load_trajectory
 
 __all__ = [
+    "BatchResult",
     "Circle",
     "ConfigError",
     "Control",
@@ -67,4 +69,5 @@ __all__ = [
     "load_trajectory",
     "metrics",
     "simulate",
+    "simulate_batch",
 ]

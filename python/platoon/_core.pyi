@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __version__: str
-__all__ = ["Path", "Simulation", "__version__", "alpha", "auto_coordination_gain"]
+__all__ = ["Batch", "Path", "Simulation", "__version__", "alpha", "auto_coordination_gain"]
 
 @final
 class Path:
@@ -91,3 +91,33 @@ def auto_coordination_gain(
     alpha_max: float = 10.0,
 ) -> float:
     """The coordination gain C that balances attraction and repulsion at d_opt."""
+
+@final
+class Batch:
+    """Rollouts of equal shape advanced together, in parallel across rollouts."""
+
+    def __new__(
+        cls,
+        sims: list[Simulation],
+        *,
+        summary: dict[str, list[float]] | None = None,
+        threads: int | None = None,
+    ) -> Batch: ...
+    def __len__(self) -> int:
+        """Rollouts in the batch."""
+    def advance(
+        self,
+        steps: int,
+        record_every: int,
+        row: int,
+        finish: bool,
+        out: dict[str, NDArray[np.float64] | NDArray[np.float32]],
+    ) -> int:
+        """Advances every rollout, writing recorded rows into `out` from `row`; returns rows."""
+    def summaries(self) -> dict[str, NDArray[Any]]:
+        """Running summaries, one value per rollout (empty without them)."""
+    def state(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Current positions (B, N, dim), virtual coordinates (B, N) and targets (B,)."""
+    @property
+    def steps_done(self) -> int:
+        """Steps taken so far."""

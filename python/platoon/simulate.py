@@ -23,14 +23,27 @@ PROGRESS_ROBOT_STEPS = 5_000_000
 
 def max_tangent_norm(scenario: Scenario) -> float:
     """max |f'(w)| over one period of a closed path, or over the robots' w range +- 2 pi."""
-    period = scenario.path.period
-    w0 = scenario.initial_state[1]
+    path = scenario.path
+    period = path.period
     if period is not None:
+        cached = _TANGENT_MAX.get(id(path))
+        if cached is not None and cached[0] is path:
+            return cached[1]
         w = np.linspace(-period / 2, period / 2, 4097)
     else:
+        w0 = scenario.initial_state[1]
         speed = abs(scenario.control.speed) * scenario.steps * scenario.dt
         w = np.linspace(w0.min() - 2 * math.pi, w0.max() + 2 * math.pi + speed, 4097)
-    return float(np.max(np.linalg.norm(scenario.path.eval(w)[1], axis=1)))
+    tan = path.eval(w)[1]
+    value = float(np.sqrt(np.max(np.einsum("ij,ij->i", tan, tan))))
+    if period is not None:
+        _TANGENT_MAX[id(path)] = (path, value)
+    return value
+
+
+# Closed paths' max |f'| by path object (kept alive with it, so ids are not reused), so that
+# checking the many variants of a batch costs one evaluation per path.
+_TANGENT_MAX: dict[int, tuple[Any, float]] = {}
 
 
 def spacing_stiffness(scenario: Scenario) -> float:
@@ -139,7 +152,9 @@ def simulate(
     if changes:
         scenario = scenario.with_(**changes)
     check_scenario(scenario)
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+    if threads is not None and (
+        isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
+    ):
         raise ConfigError("threads", f"must be an integer >= 1 or None, got {threads!r}")
     sim = _build(scenario, scenario.integrator, threads)
     n, total, every = scenario.n_robots, scenario.steps, scenario.record_every

@@ -1,5 +1,6 @@
 //! The pyo3 bindings: conversions and error mapping only, no physics.
 
+mod batch;
 mod convert;
 mod path;
 mod repulsion;
@@ -28,6 +29,8 @@ impl From<CoreError> for PyErr {
 /// The compiled core of platoon.
 #[pymodule(gil_used = false)]
 pub mod _core {
+    #[pymodule_export]
+    use super::batch::PyBatch;
     #[pymodule_export]
     use super::path::PyPath;
     #[pymodule_export]

@@ -14,6 +14,7 @@ use pyo3::types::PyDict;
 #[pyclass(name = "Simulation", module = "platoon._core")]
 pub struct PySimulation {
     sim: AnyPointSim,
+    period: Option<f64>,
 }
 
 fn frames_to_dict<'py>(py: Python<'py>, f: Frames) -> PyResult<Bound<'py, PyDict>> {
@@ -26,6 +27,18 @@ fn frames_to_dict<'py>(py: Python<'py>, f: Frames) -> PyResult<Bound<'py, PyDict
     out.set_item("repulsion", f.repulsion.into_pyarray(py).reshape([rows, n])?)?;
     out.set_item("path_error", f.path_error.into_pyarray(py).reshape([rows, n, d])?)?;
     Ok(out)
+}
+
+impl PySimulation {
+    /// The core simulation.
+    pub(crate) fn inner(&self) -> &AnyPointSim {
+        &self.sim
+    }
+
+    /// The path's period (closed paths).
+    pub(crate) fn period(&self) -> Option<f64> {
+        self.period
+    }
 }
 
 #[pymethods]
@@ -79,7 +92,7 @@ impl PySimulation {
             alpha_max,
             threads,
         };
-        Ok(PySimulation { sim: spec.build()? })
+        Ok(PySimulation { sim: spec.build()?, period: path.path.period() })
     }
 
     /// Robots in the platoon.

@@ -1,5 +1,9 @@
 //! Simulations: point robots (single integrators) under the DGVF law.
 
+pub mod batch;
 pub mod point;
+pub mod summary;
 
-pub use point::{AnyPointSim, Frames, PointSim, PointSimSpec};
+pub use batch::{Batch, Out, RowSink};
+pub use point::{AnyPointSim, Frames, PointSim, PointSimSpec, Recorder};
+pub use summary::{RunSummary, SummaryRecorder, SummarySpec};

@@ -97,6 +97,25 @@ impl Frames {
     }
 }
 
+/// Receives the recorded states of a run (full frames, or running summaries).
+pub trait Recorder {
+    /// One recorded state at time `t`, with the velocities evaluated there.
+    fn record<const D: usize>(&mut self, t: Real, state: &State<D>, vel: &Velocities<D>);
+}
+
+impl Recorder for Frames {
+    fn record<const D: usize>(&mut self, t: Real, state: &State<D>, vel: &Velocities<D>) {
+        self.t.push(t);
+        self.w_star.push(state.target.w_star);
+        self.w.extend_from_slice(&state.w);
+        self.repulsion.extend_from_slice(&vel.repulsion);
+        for (x, phi) in state.x.iter().zip(&vel.phi) {
+            self.x.extend_from_slice(x.as_slice());
+            self.path_error.extend_from_slice(phi.as_slice());
+        }
+    }
+}
+
 /// A running point-robot simulation in D dimensions.
 #[derive(Debug, Clone)]
 pub struct PointSim<const D: usize> {
@@ -204,28 +223,26 @@ impl<const D: usize> PointSim<D> {
         }
     }
 
-    fn record(&self, frames: &mut Frames) {
-        frames.t.push(self.step as Real * self.dt);
-        frames.w_star.push(self.state.target.w_star);
-        frames.w.extend_from_slice(&self.state.w);
-        frames.repulsion.extend_from_slice(&self.vel.repulsion);
-        for (x, phi) in self.state.x.iter().zip(&self.vel.phi) {
-            frames.x.extend_from_slice(x.as_slice());
-            frames.path_error.extend_from_slice(phi.as_slice());
-        }
+    fn record<R: Recorder>(&self, rec: &mut R) {
+        rec.record(self.step as Real * self.dt, &self.state, &self.vel);
     }
 
     /// Advances `steps` steps, recording into `frames` every state whose step index is a
     /// multiple of `record_every`, before stepping from it (so the state after the last step is
     /// left for the next call or [`PointSim::snapshot`]).
-    pub fn advance(&mut self, steps: u64, record_every: u64, frames: &mut Frames) -> CoreResult<()> {
+    pub fn advance<R: Recorder + Send>(
+        &mut self,
+        steps: u64,
+        record_every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
         match self.pool.clone() {
             Some(pool) => pool.install(|| self.advance_here(steps, record_every, frames)),
             None => self.advance_here(steps, record_every, frames),
         }
     }
 
-    fn advance_here(&mut self, steps: u64, record_every: u64, frames: &mut Frames) -> CoreResult<()> {
+    fn advance_here<R: Recorder>(&mut self, steps: u64, record_every: u64, frames: &mut R) -> CoreResult<()> {
         let every = record_every.max(1);
         for _ in 0..steps {
             self.ensure_velocities();
@@ -260,7 +277,7 @@ impl<const D: usize> PointSim<D> {
     }
 
     /// Records the current state as one row.
-    pub fn snapshot(&mut self, frames: &mut Frames) {
+    pub fn snapshot<R: Recorder>(&mut self, frames: &mut R) {
         self.ensure_velocities();
         self.record(frames);
     }
@@ -333,13 +350,29 @@ impl AnyPointSim {
         }
     }
 
+    /// The current state, flat: positions (N x dim), virtual coordinates (N) and w*.
+    pub fn state_flat(&self) -> (Vec<Real>, Vec<Real>, Real) {
+        fn flat<const D: usize>(s: &State<D>) -> (Vec<Real>, Vec<Real>, Real) {
+            (s.x.iter().flat_map(|v| v.iter().copied()).collect(), s.w.clone(), s.target.w_star)
+        }
+        match self {
+            AnyPointSim::D2(s) => flat(s.state()),
+            AnyPointSim::D3(s) => flat(s.state()),
+        }
+    }
+
     /// Empty frames sized for `rows` rows.
     pub fn frames(&self, rows: usize) -> Frames {
         Frames::with_capacity(self.robots(), self.dim(), rows)
     }
 
     /// See [`PointSim::advance`].
-    pub fn advance(&mut self, steps: u64, record_every: u64, frames: &mut Frames) -> CoreResult<()> {
+    pub fn advance<R: Recorder + Send>(
+        &mut self,
+        steps: u64,
+        record_every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
         match self {
             AnyPointSim::D2(s) => s.advance(steps, record_every, frames),
             AnyPointSim::D3(s) => s.advance(steps, record_every, frames),
@@ -347,7 +380,7 @@ impl AnyPointSim {
     }
 
     /// See [`PointSim::snapshot`].
-    pub fn snapshot(&mut self, frames: &mut Frames) {
+    pub fn snapshot<R: Recorder>(&mut self, frames: &mut R) {
         match self {
             AnyPointSim::D2(s) => s.snapshot(frames),
             AnyPointSim::D3(s) => s.snapshot(frames),

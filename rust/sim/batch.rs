@@ -1,0 +1,225 @@
+//! Batches of rollouts: many independent point-robot runs advanced together, in parallel
+//! across rollouts, writing their rows straight into caller-owned arrays.
+
+use super::point::{AnyPointSim, Recorder};
+use super::summary::{RunSummary, SummaryRecorder, SummarySpec};
+use crate::error::{CoreError, CoreResult};
+use crate::field::Velocities;
+use crate::integrate::State;
+use crate::math::Real;
+use rayon::prelude::*;
+
+/// A mutable output buffer of either precision.
+#[derive(Debug)]
+pub enum Out<'a> {
+    /// float64 rows.
+    F64(&'a mut [f64]),
+    /// float32 rows (recorded values rounded once).
+    F32(&'a mut [f32]),
+}
+
+impl<'a> Out<'a> {
+    fn len(&self) -> usize {
+        match self {
+            Out::F64(s) => s.len(),
+            Out::F32(s) => s.len(),
+        }
+    }
+
+    #[inline]
+    fn write(&mut self, at: usize, values: impl Iterator<Item = Real>) {
+        match self {
+            Out::F64(s) => s[at..].iter_mut().zip(values).for_each(|(o, v)| *o = v),
+            Out::F32(s) => s[at..].iter_mut().zip(values).for_each(|(o, v)| *o = v as f32),
+        }
+    }
+
+    fn split(self, parts: usize) -> Vec<Out<'a>> {
+        let size = self.len() / parts.max(1);
+        match self {
+            Out::F64(s) => s.chunks_mut(size.max(1)).map(Out::F64).collect(),
+            Out::F32(s) => s.chunks_mut(size.max(1)).map(Out::F32).collect(),
+        }
+    }
+}
+
+/// The arrays one rollout writes, each laid out (rows, N[, dim]) and any of them absent.
+#[derive(Debug, Default)]
+pub struct RowSink<'a> {
+    /// Positions (rows, N, dim).
+    pub x: Option<Out<'a>>,
+    /// Virtual coordinates (rows, N).
+    pub w: Option<Out<'a>>,
+    /// Target (rows).
+    pub w_star: Option<Out<'a>>,
+    /// Repulsion term (rows, N).
+    pub repulsion: Option<Out<'a>>,
+    /// Path error (rows, N, dim).
+    pub path_error: Option<Out<'a>>,
+    /// The next row to write.
+    pub row: usize,
+    /// A running summary, when asked for.
+    pub summary: Option<&'a mut SummaryRecorder>,
+}
+
+impl Recorder for RowSink<'_> {
+    fn record<const D: usize>(&mut self, t: Real, state: &State<D>, vel: &Velocities<D>) {
+        let (n, r) = (state.w.len(), self.row);
+        if let Some(o) = &mut self.x {
+            o.write(r * n * D, state.x.iter().flat_map(|v| v.iter().copied()));
+        }
+        if let Some(o) = &mut self.path_error {
+            o.write(r * n * D, vel.phi.iter().flat_map(|v| v.iter().copied()));
+        }
+        if let Some(o) = &mut self.w {
+            o.write(r * n, state.w.iter().copied());
+        }
+        if let Some(o) = &mut self.repulsion {
+            o.write(r * n, vel.repulsion.iter().copied());
+        }
+        if let Some(o) = &mut self.w_star {
+            o.write(r, std::iter::once(state.target.w_star));
+        }
+        if let Some(s) = &mut self.summary {
+            s.record(t, state, vel);
+        }
+        self.row += 1;
+    }
+}
+
+/// Many rollouts of equal shape (robots, dimension) advanced together.
+#[derive(Debug)]
+pub struct Batch {
+    sims: Vec<AnyPointSim>,
+    summaries: Option<Vec<SummaryRecorder>>,
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl Batch {
+    /// Groups `sims` (at least one, all with the same robots and dimension); `summaries`, one
+    /// spec per rollout, turns on running summaries; `threads` as for a single simulation.
+    pub fn new(
+        sims: Vec<AnyPointSim>,
+        summaries: Option<Vec<SummarySpec>>,
+        threads: Option<usize>,
+    ) -> CoreResult<Self> {
+        let first =
+            sims.first().ok_or_else(|| CoreError::invalid("scenarios", "needs at least one rollout"))?;
+        let (n, d) = (first.robots(), first.dim());
+        if let Some(b) = sims.iter().position(|s| s.robots() != n || s.dim() != d) {
+            return Err(CoreError::invalid(
+                "scenarios",
+                format!(
+                    "every rollout needs {n} robots in {d}-D like the first; rollout {b} has {} in {}-D",
+                    sims[b].robots(),
+                    sims[b].dim()
+                ),
+            ));
+        }
+        if let Some(specs) = &summaries {
+            if specs.len() != sims.len() {
+                return Err(CoreError::invalid("summary", "one summary spec per rollout"));
+            }
+        }
+        let pool = match threads {
+            Some(0) => return Err(CoreError::invalid("threads", "must be >= 1 (or unset for all cores)")),
+            Some(t) => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .build()
+                    .map_err(|e| CoreError::invalid("threads", format!("cannot start {t} threads: {e}")))?,
+            ),
+            None => None,
+        };
+        let summaries = summaries.map(|s| s.into_iter().map(SummaryRecorder::new).collect());
+        Ok(Batch { sims, summaries, pool })
+    }
+
+    /// Rollouts in the batch.
+    pub fn len(&self) -> usize {
+        self.sims.len()
+    }
+
+    /// Whether the batch is empty (never, once built).
+    pub fn is_empty(&self) -> bool {
+        self.sims.is_empty()
+    }
+
+    /// Robots per rollout.
+    pub fn robots(&self) -> usize {
+        self.sims[0].robots()
+    }
+
+    /// Dimension of the paths' space.
+    pub fn dim(&self) -> usize {
+        self.sims[0].dim()
+    }
+
+    /// The rollouts.
+    pub fn sims(&self) -> &[AnyPointSim] {
+        &self.sims
+    }
+
+    /// Advances every rollout `steps` steps (or, with `finish`, records each final state as
+    /// well), writing rows from `row` on into the per-array buffers, each laid out
+    /// (rollouts, rows, ...). Rollouts run in parallel; each one's numbers do not depend on
+    /// the thread count. A rollout that becomes non-finite fails the call, naming it.
+    pub fn advance<'a>(
+        &mut self,
+        steps: u64,
+        record_every: u64,
+        row: usize,
+        finish: bool,
+        outs: [Option<Out<'a>>; 5],
+    ) -> CoreResult<()> {
+        let b = self.sims.len();
+        let mut split: Vec<[Option<Out<'a>>; 5]> = (0..b).map(|_| Default::default()).collect();
+        for (a, out) in outs.into_iter().enumerate() {
+            if let Some(out) = out {
+                for (k, part) in out.split(b).into_iter().enumerate() {
+                    split[k][a] = Some(part);
+                }
+            }
+        }
+        let summaries: Vec<Option<&mut SummaryRecorder>> = match &mut self.summaries {
+            Some(v) => v.iter_mut().map(Some).collect(),
+            None => (0..b).map(|_| None).collect(),
+        };
+        let work = |((sim, outs), summary): (
+            (&mut AnyPointSim, [Option<Out<'a>>; 5]),
+            Option<&mut SummaryRecorder>,
+        )| {
+            let [x, w, w_star, repulsion, path_error] = outs;
+            let mut sink = RowSink { x, w, w_star, repulsion, path_error, row, summary };
+            sim.advance(steps, record_every, &mut sink)?;
+            if finish {
+                sim.snapshot(&mut sink);
+            }
+            Ok(())
+        };
+        let run = || -> Vec<CoreResult<()>> {
+            self.sims
+                .par_iter_mut()
+                .zip(split.into_par_iter())
+                .zip(summaries.into_par_iter())
+                .map(work)
+                .collect()
+        };
+        let results = match &self.pool {
+            Some(pool) => pool.install(run),
+            None => run(),
+        };
+        for (k, r) in results.into_iter().enumerate() {
+            if let Err(CoreError::NonFinite { step, robot, hint }) = r {
+                return Err(CoreError::NonFinite { step, robot, hint: format!("rollout {k}: {hint}") });
+            }
+            r?;
+        }
+        Ok(())
+    }
+
+    /// The running summaries, when they were asked for.
+    pub fn summaries(&self) -> Option<Vec<RunSummary>> {
+        self.summaries.as_ref().map(|v| v.iter().map(SummaryRecorder::summary).collect())
+    }
+}
