@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import json
 import math
 import os
 import signal
@@ -74,7 +75,10 @@ def test_non_finite_state_is_an_error_not_nan():
         platoon.simulate(sc)
 
 
-def test_ctrl_c_saves_what_was_computed(tmp_path):
+@pytest.mark.parametrize(("record_every", "streamed"), [(100, True), (5000, False)])
+def test_ctrl_c_saves_what_was_computed(tmp_path, record_every, streamed):
+    # Every 100th state of 3000 robots over 10^6 steps is 1.4 GB: platoon run streams it to
+    # disk by itself; every 5000th stays in memory and is saved when Ctrl-C comes.
     n = 3000
     d = 2 * math.pi / n
     scenario = tmp_path / "long.toml"
@@ -84,7 +88,7 @@ name = "long"
 steps = 1000000
 dt = 0.01
 integrator = "rk4"
-record_every = 100
+record_every = {record_every}
 [path]
 type = "circle"
 radius = 2.0
@@ -124,18 +128,56 @@ layout = "on_path"
     assert "interrupted" in err and "Traceback" not in err
     traj = platoon.load_trajectory(out)
     assert not traj.complete
-    assert 2 <= len(traj) < 10001
+    assert 2 <= len(traj) < 10**6 // record_every + 1
     assert np.all(np.diff(traj.t) > 0)
     assert traj.x.shape == (len(traj), n, 2)
     assert np.all(np.isfinite(traj.x))
-    assert os.path.getsize(out / "trajectory.npz") > 0
+    if streamed:
+        assert "streamed" in err and (out / "frames" / "x.npy").is_file()
+        assert isinstance(traj.x, np.memmap)
+    else:
+        assert os.path.getsize(out / "trajectory.npz") > 0
 
 
 def test_load_errors(tmp_path):
-    with pytest.raises(platoon.ConfigError, match=r"trajectory\.npz is missing"):
+    with pytest.raises(platoon.ConfigError, match="not a platoon run directory"):
         platoon.load_trajectory(tmp_path)
     traj = platoon.simulate(platoon.load_scenario("reference-circle-2"), steps=5)
     traj.save(tmp_path)
     (tmp_path / "trajectory.npz").write_bytes(b"not a zip")
     with pytest.raises(platoon.ConfigError, match="cannot read"):
         platoon.load_trajectory(tmp_path)
+
+
+def test_streamed_run_equals_the_in_memory_run(tmp_path):
+    sc = platoon.load_scenario("knot-3d").with_(steps=1500, record_every=7)
+    mem = platoon.simulate(sc)
+    disk = platoon.simulate(sc, stream_to=tmp_path / "s")
+    assert (tmp_path / "s" / "frames" / "meta.json").is_file()
+    assert not (tmp_path / "s" / "trajectory.npz").exists()
+    for name in ("t", "x", "w", "w_star", "repulsion", "path_error"):
+        np.testing.assert_array_equal(getattr(disk, name), getattr(mem, name))
+    again = platoon.load_trajectory(tmp_path / "s", mmap=False)
+    np.testing.assert_array_equal(again.x, mem.x)
+    assert again.complete and again.coordination_gain == mem.coordination_gain
+    # Saving a streamed trajectory elsewhere gives an ordinary npz run.
+    disk.save(tmp_path / "copy")
+    np.testing.assert_array_equal(platoon.load_trajectory(tmp_path / "copy").w, mem.w)
+
+
+def test_streamed_chunks_are_written_as_they_come(tmp_path, monkeypatch):
+    simmod = importlib.import_module("platoon.simulate")
+    monkeypatch.setattr(simmod, "CHUNK_ROBOT_STEPS", 11 * 50)  # 50 steps per chunk
+    sc = platoon.load_scenario("circle-11").with_(steps=500)
+    seen = []
+    real = simmod._StreamSink.append
+
+    def spy(self, rows):
+        real(self, rows)
+        meta = json.loads((self.dir / "frames" / "meta.json").read_text())
+        seen.append(meta["rows_written"])
+
+    monkeypatch.setattr(simmod._StreamSink, "append", spy)
+    traj = platoon.simulate(sc, stream_to=tmp_path)
+    assert seen == [*range(50, 501, 50), 501]
+    np.testing.assert_array_equal(traj.x, platoon.simulate(sc).x)

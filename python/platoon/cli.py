@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 import time
 import warnings
@@ -21,14 +23,35 @@ def _warn(message, category, filename, lineno, file=None, line=None) -> None:  #
     print(f"platoon: warning: {message}", file=sys.stderr)
 
 
-def _write_outputs(traj: Trajectory, out: Path, plots: bool) -> list[Path]:
-    traj.save(out)
-    written = [out / "trajectory.npz", out / "scenario.toml", *traj.to_csv(out)]
+#: Runs whose recording would exceed this are streamed to disk instead of kept in memory.
+STREAM_BYTES = 1 << 30
+#: Per-robot CSVs are written only up to this many robot-rows (they are the reference's format,
+#: meant for small platoons).
+CSV_ROBOT_ROWS = 5_000_000
+
+
+def _write_outputs(traj: Trajectory, out: Path, plots: bool, streamed: bool) -> list[Path]:
+    if streamed:
+        written = [out / "frames", out / "scenario.toml"]
+    else:
+        traj.save(out)
+        written = [out / "trajectory.npz", out / "scenario.toml"]
+    if len(traj) * traj.n_robots <= CSV_ROBOT_ROWS:
+        written += traj.to_csv(out)
+    else:
+        print(f"platoon: skipped the per-robot CSVs ({traj.n_robots} robots)", file=sys.stderr)
     if plots:
         from .plot import save_figures
 
         written += save_figures(traj, out)
     return written
+
+
+def _available_memory() -> int:
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 1 << 34
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -38,21 +61,27 @@ def _run(args: argparse.Namespace) -> int:
     if args.integrator is not None:
         scenario = scenario.with_(integrator=args.integrator)
     out = Path(args.out) if args.out else Path("platoon-out") / scenario.name
-    rows = scenario.steps // scenario.record_every + 2
-    est = rows * scenario.n_robots * (2 * scenario.dim + 2) * 8
+    rows = math.ceil(scenario.steps / scenario.record_every) + 1
+    est = rows * (scenario.n_robots * (2 * scenario.dim + 2) + 2) * 8
+    streamed = args.stream or est > min(STREAM_BYTES, 0.4 * _available_memory())
     print(
         f"platoon: {scenario.name}: {scenario.n_robots} robots, {scenario.steps} steps of "
-        f"{scenario.dt:g} s ({scenario.integrator}); writing about {est / 1e6:.1f} MB to {out}",
+        f"{scenario.dt:g} s ({scenario.integrator}); writing {est / 1e6:.1f} MB of arrays to "
+        f"{out}" + (" as it goes (streamed)" if streamed else ""),
         file=sys.stderr,
     )
-    progress = None if args.progress is None else args.progress
     start = time.perf_counter()
     try:
         from .simulate import simulate
 
-        traj = simulate(scenario, progress=progress, threads=args.threads)
+        traj = simulate(
+            scenario,
+            progress=args.progress,
+            threads=args.threads,
+            stream_to=out if streamed else None,
+        )
     except SimulationInterrupted as stop:
-        _write_outputs(stop.trajectory, out, plots=False)
+        _write_outputs(stop.trajectory, out, plots=False, streamed=streamed)
         print(
             f"platoon: interrupted after {len(stop.trajectory) - 1} recorded steps; "
             f"saved to {out} (load with platoon.load_trajectory)",
@@ -60,7 +89,7 @@ def _run(args: argparse.Namespace) -> int:
         )
         return 130
     elapsed = time.perf_counter() - start
-    written = _write_outputs(traj, out, plots=not args.no_plots)
+    written = _write_outputs(traj, out, plots=not args.no_plots, streamed=streamed)
     print(summary(traj))
     print(f"simulated in {elapsed:.3f} s; wrote {len(written)} files to {out}:")
     for p in written:
@@ -97,6 +126,11 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--steps", type=int, help="override the number of steps")
     run.add_argument("--integrator", choices=["euler", "rk4"], help="override the integrator")
     run.add_argument("--no-plots", action="store_true", help="skip the figures")
+    run.add_argument(
+        "--stream",
+        action="store_true",
+        help="write rows to disk as they come (automatic for runs larger than memory allows)",
+    )
     run.add_argument(
         "--threads", type=int, help="worker threads for large platoons (default: all cores)"
     )

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -12,7 +14,7 @@ from tqdm.auto import tqdm
 from . import _core
 from .config import Scenario
 from .errors import ConfigError, PlatoonWarning, SimulationInterrupted
-from .trajectory import ARRAYS, Trajectory
+from .trajectory import ARRAYS, FRAMES, Trajectory
 
 #: Robot-steps per chunk: small enough that Ctrl-C and the progress bar respond within a
 #: fraction of a second, large enough that the per-call overhead vanishes.
@@ -131,13 +133,18 @@ def simulate(
     integrator: str | None = None,
     progress: bool | None = None,
     threads: int | None = None,
+    stream_to: str | Path | None = None,
 ) -> Trajectory:
     """Runs ``scenario`` and returns its :class:`Trajectory`.
 
     ``steps`` and ``integrator`` override the scenario's. ``progress``: True or False forces the
     progress bar on or off; None shows it for long runs. ``threads``: worker threads for large
-    platoons (None: all cores; 1: serial); the arrays are bit-identical whatever the count. Ctrl-C stops between chunks and raises
-    :class:`SimulationInterrupted`, whose ``trajectory`` holds every row computed so far.
+    platoons (None: all cores; 1: serial); the arrays are bit-identical whatever the count.
+    ``stream_to``: a directory; each chunk's rows are written there as they come (one ``.npy``
+    file per array under ``frames/``, filled in place), so a run larger than memory fits on
+    disk, and the returned trajectory's arrays are memory-mapped from those files. Ctrl-C stops
+    between chunks and raises :class:`SimulationInterrupted`, whose ``trajectory`` holds every
+    row computed so far (and, when streaming, is on disk and loadable).
 
     >>> import platoon
     >>> traj = platoon.simulate(platoon.load_scenario("reference-circle-2"), steps=10)
@@ -160,31 +167,113 @@ def simulate(
     n, total, every = scenario.n_robots, scenario.steps, scenario.record_every
     chunk = max(every, (CHUNK_ROBOT_STEPS // max(n, 1)) // every * every)
     show = progress if progress is not None else n * total >= PROGRESS_ROBOT_STEPS
-    parts: list[dict[str, np.ndarray]] = []
+    sink: _Sink = (
+        _StreamSink(Path(stream_to), scenario, sim.coordination_gain)
+        if stream_to is not None
+        else _MemorySink()
+    )
     bar = tqdm(total=total, unit="step", disable=not show, leave=False, desc=scenario.name)
     try:
         done = 0
         while done < total:
             todo = min(chunk, total - done)
-            parts.append(sim.advance(todo, every))
+            sink.append(sim.advance(todo, every))
             done += todo
             bar.update(todo)
     except KeyboardInterrupt:
-        parts.append(sim.snapshot())
-        raise SimulationInterrupted(_assemble(scenario, sim, parts, complete=False)) from None
+        sink.append(sim.snapshot())
+        raise SimulationInterrupted(sink.trajectory(scenario, sim, complete=False)) from None
     finally:
         bar.close()
-    parts.append(sim.snapshot())
-    return _assemble(scenario, sim, parts, complete=True)
+    sink.append(sim.snapshot())
+    return sink.trajectory(scenario, sim, complete=True)
 
 
-def _assemble(
-    scenario: Scenario, sim: Any, parts: list[dict[str, np.ndarray]], *, complete: bool
-) -> Trajectory:
-    arrays = {
-        name: parts[0][name] if len(parts) == 1 else np.concatenate([p[name] for p in parts])
-        for name in ARRAYS
-    }
-    return Trajectory(
-        scenario=scenario, coordination_gain=sim.coordination_gain, complete=complete, **arrays
-    )
+class _Sink:
+    """Where a run's chunks go."""
+
+    def append(self, rows: dict[str, np.ndarray]) -> None:
+        raise NotImplementedError
+
+    def trajectory(self, scenario: Scenario, sim: Any, *, complete: bool) -> Trajectory:
+        raise NotImplementedError
+
+
+class _MemorySink(_Sink):
+    """Keeps the chunks and concatenates them once at the end."""
+
+    def __init__(self) -> None:
+        self.parts: list[dict[str, np.ndarray]] = []
+
+    def append(self, rows: dict[str, np.ndarray]) -> None:
+        self.parts.append(rows)
+
+    def trajectory(self, scenario: Scenario, sim: Any, *, complete: bool) -> Trajectory:
+        parts = self.parts
+        arrays = {
+            name: parts[0][name] if len(parts) == 1 else np.concatenate([p[name] for p in parts])
+            for name in ARRAYS
+        }
+        return Trajectory(
+            scenario=scenario, coordination_gain=sim.coordination_gain, complete=complete, **arrays
+        )
+
+
+class _StreamSink(_Sink):
+    """Writes each chunk into pre-sized ``.npy`` files and records how many rows are valid."""
+
+    def __init__(self, directory: Path, scenario: Scenario, coordination_gain: float) -> None:
+        self.dir = directory
+        rows = math.ceil(scenario.steps / scenario.record_every) + 1
+        n, d = scenario.n_robots, scenario.dim
+        shapes = {
+            "t": (rows,), "x": (rows, n, d), "w": (rows, n), "w_star": (rows,),
+            "repulsion": (rows, n), "path_error": (rows, n, d),
+        }  # fmt: skip
+        try:
+            frames = directory / FRAMES
+            frames.mkdir(parents=True, exist_ok=True)
+            (directory / "trajectory.npz").unlink(missing_ok=True)
+            (directory / "scenario.toml").write_text(
+                scenario.to_toml(resolved=True), encoding="utf-8"
+            )
+            self.files = {
+                a: np.lib.format.open_memmap(
+                    frames / f"{a}.npy", mode="w+", dtype=np.float64, shape=sh
+                )
+                for a, sh in shapes.items()
+            }
+        except OSError as e:
+            raise ConfigError(str(directory), f"cannot write the streamed run: {e}") from None
+        self.rows = 0
+        self.meta = {
+            "rows": rows,
+            "rows_written": 0,
+            "complete": False,
+            "coordination_gain": coordination_gain,
+        }
+        self._write_meta()
+
+    def _write_meta(self) -> None:
+        tmp = self.dir / FRAMES / "meta.json.part"
+        tmp.write_text(json.dumps(self.meta), encoding="utf-8")
+        tmp.replace(self.dir / FRAMES / "meta.json")
+
+    def append(self, rows: dict[str, np.ndarray]) -> None:
+        k = len(rows["t"])
+        for a, f in self.files.items():
+            f[self.rows : self.rows + k] = rows[a]
+            f.flush()
+        self.rows += k
+        self.meta["rows_written"] = self.rows
+        self._write_meta()
+
+    def trajectory(self, scenario: Scenario, sim: Any, *, complete: bool) -> Trajectory:
+        self.meta["complete"] = complete
+        self._write_meta()
+        for f in self.files.values():
+            f.flush()
+        del self.files
+        from .trajectory import load_trajectory
+
+        return load_trajectory(self.dir)

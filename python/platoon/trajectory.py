@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +14,8 @@ from .config import Scenario
 from .errors import ConfigError
 
 ARRAYS = ("t", "x", "w", "w_star", "repulsion", "path_error")
+#: The folder of a streamed run: one .npy file per array, filled in place, and meta.json.
+FRAMES = "frames"
 
 
 @dataclass(frozen=True)
@@ -86,22 +90,34 @@ class Trajectory:
         return out
 
 
-def load_trajectory(directory: str | Path) -> Trajectory:
-    """Loads a run saved by :meth:`Trajectory.save` (or by ``platoon run``)."""
+def load_trajectory(directory: str | Path, *, mmap: bool = True) -> Trajectory:
+    """Loads a run saved by :meth:`Trajectory.save`, ``platoon run`` or a streamed
+    :func:`platoon.simulate`; a streamed run's arrays are memory-mapped (``mmap``) and cut at
+    the last row written, so an interrupted run loads too."""
     d = Path(directory)
-    npz, toml = d / "trajectory.npz", d / "scenario.toml"
-    for p in (npz, toml):
-        if not p.is_file():
-            raise ConfigError(str(d), f"not a platoon run directory: {p.name} is missing")
+    toml = d / "scenario.toml"
+    npz, meta_file = d / "trajectory.npz", d / FRAMES / "meta.json"
+    if not toml.is_file() or not (npz.is_file() or meta_file.is_file()):
+        what = "scenario.toml" if not toml.is_file() else "trajectory.npz"
+        raise ConfigError(str(d), f"not a platoon run directory: {what} is missing")
     scenario = Scenario.from_toml(toml.read_text(encoding="utf-8"), source=str(toml))
     try:
-        with np.load(npz) as data:
-            missing = [a for a in ARRAYS if a not in data]
-            if missing:
-                raise ConfigError(str(npz), f"missing arrays: {', '.join(missing)}")
-            arrays = {a: data[a] for a in ARRAYS}
-            c = float(data["coordination_gain"]) if "coordination_gain" in data else float("nan")
-            complete = bool(data["complete"]) if "complete" in data else True
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
-        raise ConfigError(str(npz), f"cannot read: {e}") from None
+        if npz.is_file():
+            with np.load(npz) as data:
+                missing = [a for a in ARRAYS if a not in data]
+                if missing:
+                    raise ConfigError(str(npz), f"missing arrays: {', '.join(missing)}")
+                arrays = {a: data[a] for a in ARRAYS}
+                c = float(data["coordination_gain"]) if "coordination_gain" in data else math.nan
+                complete = bool(data["complete"]) if "complete" in data else True
+        else:
+            meta = json.loads(meta_file.read_text(encoding="utf-8"))
+            rows = int(meta["rows_written"])
+            arrays = {
+                a: np.load(d / FRAMES / f"{a}.npy", mmap_mode="r" if mmap else None)[:rows]
+                for a in ARRAYS
+            }
+            c, complete = float(meta["coordination_gain"]), bool(meta["complete"])
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
+        raise ConfigError(str(d), f"cannot read: {e}") from None
     return Trajectory(scenario=scenario, coordination_gain=c, complete=complete, **arrays)
