@@ -14,7 +14,13 @@ from tqdm.auto import tqdm
 from . import _core
 from .config import Robots, Scenario, Target
 from .errors import ConfigError, SimulationInterrupted
-from .simulate import CHUNK_ROBOT_STEPS, PROGRESS_ROBOT_STEPS, _build, check_scenario
+from .simulate import (
+    CHUNK_ROBOT_STEPS,
+    PROGRESS_ROBOT_STEPS,
+    _build,
+    check_scenario,
+    deferred_interrupt,
+)
 from .trajectory import ARRAYS, Trajectory
 
 RECORDABLE = ("x", "w", "w_star", "repulsion", "path_error")
@@ -216,21 +222,22 @@ def simulate_batch(
         "w_star": (b, rows),
     }
     out = {a: np.empty(shapes[a], dtype=dtype) for a in names}
-    chunk = max(every, (CHUNK_ROBOT_STEPS // max(n * b, 1)) // every * every)
+    chunk = max(1, CHUNK_ROBOT_STEPS // max(n * b, 1))
     show = progress if progress is not None else n * b * total >= PROGRESS_ROBOT_STEPS
     bar = tqdm(total=total, unit="step", disable=not show, leave=False, desc=f"{b} rollouts")
     row, done = 0, 0
-    try:
-        while done < total:
-            todo = min(chunk, total - done)
-            row += batch.advance(todo, every, row, done + todo == total, out)
-            done += todo
-            bar.update(todo)
-    except KeyboardInterrupt:
-        result = _result(scs, batch, out, row, complete=False)
-        raise SimulationInterrupted(result) from None
-    finally:
-        bar.close()
+    with deferred_interrupt() as stop:
+        try:
+            while done < total and not stop.requested:
+                todo = min(chunk, total - done)
+                row += batch.advance(todo, every, row, done + todo == total, out)
+                done += todo
+                bar.update(todo)
+        finally:
+            bar.close()
+        if stop.requested and done < total:
+            row += batch.advance(0, every, row, True, out)
+            raise SimulationInterrupted(_result(scs, batch, out, row, complete=False))
     return _result(scs, batch, out, row, complete=True)
 
 
@@ -238,8 +245,8 @@ def _result(
     scs: list[Scenario], batch: Any, out: dict[str, np.ndarray], rows: int, *, complete: bool
 ) -> BatchResult:
     first = scs[0]
-    every, total = first.record_every, first.steps
-    steps_at = np.minimum(np.arange(rows) * every, total).astype(np.float64)
+    every = first.record_every
+    steps_at = np.minimum(np.arange(rows) * every, batch.steps_done).astype(np.float64)
     t = steps_at * first.dt
     x, w, ws = batch.state()
     return BatchResult(

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import signal
+import threading
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -165,7 +169,7 @@ def simulate(
         raise ConfigError("threads", f"must be an integer >= 1 or None, got {threads!r}")
     sim = _build(scenario, scenario.integrator, threads)
     n, total, every = scenario.n_robots, scenario.steps, scenario.record_every
-    chunk = max(every, (CHUNK_ROBOT_STEPS // max(n, 1)) // every * every)
+    chunk = max(1, CHUNK_ROBOT_STEPS // max(n, 1))
     show = progress if progress is not None else n * total >= PROGRESS_ROBOT_STEPS
     sink: _Sink = (
         _StreamSink(Path(stream_to), scenario, sim.coordination_gain)
@@ -173,20 +177,45 @@ def simulate(
         else _MemorySink()
     )
     bar = tqdm(total=total, unit="step", disable=not show, leave=False, desc=scenario.name)
-    try:
-        done = 0
-        while done < total:
-            todo = min(chunk, total - done)
-            sink.append(sim.advance(todo, every))
-            done += todo
-            bar.update(todo)
-    except KeyboardInterrupt:
+    with deferred_interrupt() as stop:
+        try:
+            done = 0
+            while done < total and not stop.requested:
+                todo = min(chunk, total - done)
+                sink.append(sim.advance(todo, every))
+                done += todo
+                bar.update(todo)
+        finally:
+            bar.close()
         sink.append(sim.snapshot())
-        raise SimulationInterrupted(sink.trajectory(scenario, sim, complete=False)) from None
-    finally:
-        bar.close()
-    sink.append(sim.snapshot())
+        if stop.requested:
+            raise SimulationInterrupted(sink.trajectory(scenario, sim, complete=False))
     return sink.trajectory(scenario, sim, complete=True)
+
+
+class _Interrupt:
+    requested = False
+
+
+@contextlib.contextmanager
+def deferred_interrupt() -> Iterator[_Interrupt]:
+    """Turns Ctrl-C into a flag checked between chunks, so the chunk under way is kept.
+
+    Outside the main thread (where signal handlers cannot be set) Ctrl-C behaves as usual.
+    """
+    state = _Interrupt()
+    if threading.current_thread() is not threading.main_thread():
+        yield state
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        state.requested = True
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield state
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 class _Sink:
