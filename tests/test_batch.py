@@ -132,3 +132,27 @@ def test_bad_batches_name_the_field():
     with pytest.raises(ConfigError) as e:
         platoon.simulate_batch([])
     assert e.value.field == "scenarios"
+
+
+def test_ctrl_c_returns_every_row_computed(monkeypatch):
+    import importlib
+    import os
+    import signal
+    import threading
+
+    monkeypatch.setattr(importlib.import_module("platoon.batch"), "CHUNK_ROBOT_STEPS", 3 * 64 * 20)
+    base = platoon.load_scenario("reference-circle-3").with_(steps=10**6, record_every=10)
+    vary = {"control.kw": np.linspace(0.5, 1.0, 64)}
+    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(platoon.SimulationInterrupted) as stop:
+        platoon.simulate_batch(base, vary=vary, record=("w",), progress=False)
+    timer.join()
+    res = stop.value.trajectory
+    assert not res.complete and 2 < len(res.t) < 10**5
+    assert np.all(np.diff(res.t) > 0)
+    # The rows are exactly those of an uninterrupted run of the same length.
+    steps = round(res.t[-1] / base.dt)
+    ref = platoon.simulate_batch(base.with_(steps=steps), vary=vary, record=("w",))
+    np.testing.assert_array_equal(res.w, ref.w)
+    np.testing.assert_array_equal(res.t, ref.t)
