@@ -5,6 +5,12 @@ Run: python benches/bench_step.py [--quick]. Prints a table; BENCHMARKS.md recor
 
 from __future__ import annotations
 
+import os
+
+# OpenBLAS's idle worker threads spin on the second core and would steal it from the threaded
+# runs; nothing timed here uses BLAS.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import math
 import platform

@@ -50,6 +50,8 @@ pub struct Neighborhood {
     order: Vec<usize>,
     rank: Vec<usize>,
     sorted: bool,
+    /// Small platoons: every sum, computed in `prepare` pair by pair.
+    sums: Vec<Real>,
 }
 
 impl Neighborhood {
@@ -59,6 +61,21 @@ impl Neighborhood {
         let n = w.len();
         self.sorted = n > BRUTE_FORCE_MAX && period.is_none_or(|p| 2.0 * rep.big_r < p);
         if !self.sorted {
+            // Each pair once: alpha and the direction are antisymmetric in (i, k), and robot
+            // i still receives its terms in ascending k, the order of `repulsion_sums`.
+            self.sums.clear();
+            self.sums.resize(n, 0.0);
+            for i in 0..n {
+                for k in i + 1..n {
+                    let d = wrapped_diff(w[i], w[k], period);
+                    let a = rep.alpha(d.abs());
+                    if a != 0.0 {
+                        let push = a * direction(d, i, k);
+                        self.sums[i] += push;
+                        self.sums[k] -= push;
+                    }
+                }
+            }
             return;
         }
         sort_by_w(w, &mut self.order, period.is_some());
@@ -82,7 +99,7 @@ impl Neighborhood {
             }
         };
         if !self.sorted {
-            return (0..w.len()).filter(|&k| k != i).map(|k| term(k, wrapped_diff(wi, w[k], period))).sum();
+            return self.sums[i];
         }
         let n = w.len();
         let p = self.rank[i];
@@ -247,6 +264,26 @@ mod tests {
                     assert!((a[i] - b[i]).abs() < 1e-12);
                 }
                 assert!(hood.order.windows(2).all(|p| w[p[0]] <= w[p[1]]));
+            }
+        }
+    }
+
+    #[test]
+    fn small_platoons_pair_by_pair_equal_direct_summation_bit_for_bit() {
+        let mut seed = 3u64;
+        let rep = Repulsion::new(RepulsionKind::Bounded, 0.3, 0.05, 0.9, 10.0).unwrap();
+        for n in 1..=BRUTE_FORCE_MAX {
+            let mut w: Vec<f64> = (0..n).map(|_| (lcg(&mut seed) - 0.5) * 2.0 * PI).collect();
+            if n > 2 {
+                w[2] = w[1];
+            }
+            for period in [Some(TAU), None] {
+                let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+                repulsion_sums(&w, period, &rep, &mut a);
+                repulsion_sums_sorted(&w, period, &rep, &mut Neighborhood::default(), &mut b);
+                for i in 0..n {
+                    assert!(a[i] == b[i], "n {n} robot {i}: {} vs {}", a[i], b[i]);
+                }
             }
         }
     }
