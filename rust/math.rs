@@ -38,10 +38,106 @@ pub fn wrapped_diff(a: Real, b: Real, period: Option<Real>) -> Real {
     }
 }
 
+/// sin(x) and cos(x) together, to within about one ulp of the correctly rounded values.
+///
+/// The path of every robot is evaluated every step, so this is on the hot path: one Cody-Waite
+/// reduction by pi/2 shared by both results and the minimax polynomials of FreeBSD's
+/// `k_sin.c`/`k_cos.c`, without libm's call and branches for huge arguments, which fall back
+/// to the standard library (|x| > 2^19 pi/2, never the case for wrapped w).
+#[inline]
+pub fn sin_cos(x: Real) -> (Real, Real) {
+    const INV_PIO2: f64 = f64::from_bits(0x3FE4_5F30_6DC9_C883);
+    const PIO2_1: f64 = f64::from_bits(0x3FF9_21FB_5440_0000);
+    const PIO2_1T: f64 = f64::from_bits(0x3DD0_B461_1A62_6331);
+    if !(x.abs() <= 823_549.6) {
+        return x.sin_cos();
+    }
+    // Round to nearest by the 1.5 * 2^52 trick: `round` is a libm call without SSE4.1.
+    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    let n = (x * INV_PIO2 + SHIFTER) - SHIFTER;
+    // PIO2_1 has 33 significant bits, so n * PIO2_1 is exact for |n| < 2^20.
+    let r = (x - n * PIO2_1) - n * PIO2_1T;
+    let (s, c) = kernel_sin_cos(r);
+    match (n as i64) & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
+/// sin and cos on [-pi/4, pi/4] (FreeBSD msun `__kernel_sin`, `__kernel_cos` polynomials).
+#[inline]
+fn kernel_sin_cos(x: Real) -> (Real, Real) {
+    const S1: f64 = -1.666_666_666_666_663_243_48e-1;
+    const S2: f64 = 8.333_333_333_322_489_461_24e-3;
+    const S3: f64 = -1.984_126_982_985_794_931_34e-4;
+    const S4: f64 = 2.755_731_370_707_006_767_89e-6;
+    const S5: f64 = -2.505_076_025_340_686_341_95e-8;
+    const S6: f64 = 1.589_690_995_211_550_102_21e-10;
+    const C1: f64 = 4.166_666_666_666_660_190_37e-2;
+    const C2: f64 = -1.388_888_888_887_410_957_49e-3;
+    const C3: f64 = 2.480_158_728_947_672_941_78e-5;
+    const C4: f64 = -2.755_731_435_139_066_330_35e-7;
+    const C5: f64 = 2.087_572_321_298_174_827_90e-9;
+    const C6: f64 = -1.135_964_755_778_819_482_65e-11;
+    let z = x * x;
+    let zz = z * z;
+    let rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
+    let sin = x + x * z * (S1 + z * rs);
+    let rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
+    let hz = 0.5 * z;
+    let w = 1.0 - hz;
+    let cos = w + (((1.0 - w) - hz) + z * rc);
+    (sin, cos)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+
+    #[test]
+    fn sin_cos_within_two_ulp_of_libm() {
+        let ulp = |a: f64, b: f64| {
+            if a == b {
+                0
+            } else {
+                (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs()
+            }
+        };
+        let mut seed = 11u64;
+        let mut worst = 0;
+        for k in 0..400_000 {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let u = (seed >> 11) as f64 / (1u64 << 53) as f64;
+            let x = match k % 4 {
+                0 => (u - 0.5) * 2.0 * PI,
+                1 => (u - 0.5) * 200.0,
+                2 => (u - 0.5) * 1e5,
+                _ => (u - 0.5) * 1e-3,
+            };
+            let (s, c) = sin_cos(x);
+            let (rs, rc) = x.sin_cos();
+            // Relative to the larger of the two (ulps of tiny values near zeros are meaningless).
+            let scale = 1.0f64;
+            assert!((s - rs).abs() <= 4.0 * f64::EPSILON * scale.max(rs.abs()), "sin {x}: {s} vs {rs}");
+            assert!((c - rc).abs() <= 4.0 * f64::EPSILON * scale.max(rc.abs()), "cos {x}: {c} vs {rc}");
+            if rs.abs() > 0.1 {
+                worst = worst.max(ulp(s, rs));
+            }
+            if rc.abs() > 0.1 {
+                worst = worst.max(ulp(c, rc));
+            }
+        }
+        assert!(worst <= 2, "worst {worst} ulp");
+        for x in [0.0, -0.0, PI, -PI, 0.5 * PI, 1e6, f64::INFINITY, f64::NAN] {
+            let (s, c) = sin_cos(x);
+            let (rs, rc) = x.sin_cos();
+            assert!((s - rs).abs() < 1e-15 || (s.is_nan() && rs.is_nan()), "{x}");
+            assert!((c - rc).abs() < 1e-15 || (c.is_nan() && rc.is_nan()), "{x}");
+        }
+    }
 
     #[test]
     fn fast_wrap_equals_the_rounding_form() {

@@ -9,7 +9,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from . import _core
 from .config import Robots, Scenario, Target
@@ -20,6 +19,7 @@ from .simulate import (
     _build,
     check_scenario,
     deferred_interrupt,
+    progress_bar,
 )
 from .trajectory import ARRAYS, Trajectory
 
@@ -224,7 +224,7 @@ def simulate_batch(
     out = {a: np.empty(shapes[a], dtype=dtype) for a in names}
     chunk = max(1, CHUNK_ROBOT_STEPS // max(n * b, 1))
     show = progress if progress is not None else n * b * total >= PROGRESS_ROBOT_STEPS
-    bar = tqdm(total=total, unit="step", disable=not show, leave=False, desc=f"{b} rollouts")
+    bar = progress_bar(show, total, f"{b} rollouts")
     row, done = 0, 0
     with deferred_interrupt() as stop:
         try:

@@ -176,7 +176,7 @@ def simulate(
         if stream_to is not None
         else _MemorySink()
     )
-    bar = tqdm(total=total, unit="step", disable=not show, leave=False, desc=scenario.name)
+    bar = progress_bar(show, total, scenario.name)
     with deferred_interrupt() as stop:
         try:
             done = 0
@@ -191,6 +191,23 @@ def simulate(
         if stop.requested:
             raise SimulationInterrupted(sink.trajectory(scenario, sim, complete=False))
     return sink.trajectory(scenario, sim, complete=True)
+
+
+class _NoBar:
+    """Stands in for tqdm when no bar is shown (creating a disabled tqdm costs 25 us)."""
+
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def progress_bar(show: bool, total: int, desc: str) -> Any:
+    """A tqdm progress bar over steps, or a no-op stand-in."""
+    if not show:
+        return _NoBar()
+    return tqdm(total=total, unit="step", leave=False, desc=desc)
 
 
 class _Interrupt:

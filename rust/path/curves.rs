@@ -1,7 +1,7 @@
 //! The built-in curves.
 
 use super::Path;
-use crate::math::{Real, Vector};
+use crate::math::{sin_cos, Real, Vector};
 use std::f64::consts::TAU;
 
 /// Circle of `radius` around `center`: f = c + r (cos w, sin w). Closed, period 2 pi.
@@ -15,7 +15,7 @@ pub struct Circle {
 
 impl Path<2> for Circle {
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
-        let (s, c) = w.sin_cos();
+        let (s, c) = sin_cos(w);
         let r = self.radius;
         (self.center + Vector::<2>::new(r * c, r * s), Vector::<2>::new(-r * s, r * c))
     }
@@ -39,8 +39,8 @@ pub struct Ellipse {
 
 impl Path<2> for Ellipse {
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
-        let (s, c) = w.sin_cos();
-        let (rs, rc) = self.rotation.sin_cos();
+        let (s, c) = sin_cos(w);
+        let (rs, rc) = sin_cos(self.rotation);
         let rot = |u: Real, v: Real| Vector::<2>::new(rc * u - rs * v, rs * u + rc * v);
         (self.center + rot(self.a * c, self.b * s), rot(-self.a * s, self.b * c))
     }
@@ -62,7 +62,7 @@ pub struct FigureEight {
 
 impl Path<2> for FigureEight {
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
-        let (s, c) = w.sin_cos();
+        let (s, c) = sin_cos(w);
         let (a, b) = (self.a, self.b);
         let g = 1.0 + b * s * s;
         let dg = 2.0 * b * s * c;
@@ -95,8 +95,8 @@ pub struct LissajousCurve {
 
 impl Path<2> for LissajousCurve {
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
-        let (sx, cx) = (self.p * w + self.delta).sin_cos();
-        let (sy, cy) = (self.q * w).sin_cos();
+        let (sx, cx) = sin_cos(self.p * w + self.delta);
+        let (sy, cy) = sin_cos(self.q * w);
         (
             self.center + Vector::<2>::new(self.ax * sx, self.ay * sy),
             Vector::<2>::new(self.ax * self.p * cx, self.ay * self.q * cy),
@@ -138,7 +138,7 @@ pub struct Helix {
 
 impl Path<3> for Helix {
     fn eval(&self, w: Real) -> (Vector<3>, Vector<3>) {
-        let (s, c) = w.sin_cos();
+        let (s, c) = sin_cos(w);
         let r = self.radius;
         let rise = self.pitch / TAU;
         (self.center + Vector::<3>::new(r * c, r * s, rise * w), Vector::<3>::new(-r * s, r * c, rise))
@@ -167,7 +167,7 @@ impl Path<3> for LissajousKnot {
         let mut f = self.center;
         let mut df = Vector::<3>::zeros();
         for j in 0..3 {
-            let (s, c) = (self.frequency[j] * w + self.phase[j]).sin_cos();
+            let (s, c) = sin_cos(self.frequency[j] * w + self.phase[j]);
             f[j] += self.amplitude[j] * c;
             df[j] = -self.amplitude[j] * self.frequency[j] * s;
         }
