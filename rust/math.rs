@@ -49,7 +49,8 @@ pub fn sin_cos(x: Real) -> (Real, Real) {
     const INV_PIO2: f64 = f64::from_bits(0x3FE4_5F30_6DC9_C883);
     const PIO2_1: f64 = f64::from_bits(0x3FF9_21FB_5440_0000);
     const PIO2_1T: f64 = f64::from_bits(0x3DD0_B461_1A62_6331);
-    if !(x.abs() <= 823_549.6) {
+    // Also catches NaN, which fails every comparison.
+    if x.is_nan() || x.abs() > 823_549.6 {
         return x.sin_cos();
     }
     // Round to nearest by the 1.5 * 2^52 trick: `round` is a libm call without SSE4.1.
@@ -66,21 +67,22 @@ pub fn sin_cos(x: Real) -> (Real, Real) {
     }
 }
 
-/// sin and cos on [-pi/4, pi/4] (FreeBSD msun `__kernel_sin`, `__kernel_cos` polynomials).
+/// sin and cos on [-pi/4, pi/4] (FreeBSD msun `__kernel_sin`, `__kernel_cos` polynomials,
+/// given by their bit patterns as there).
 #[inline]
 fn kernel_sin_cos(x: Real) -> (Real, Real) {
-    const S1: f64 = -1.666_666_666_666_663_243_48e-1;
-    const S2: f64 = 8.333_333_333_322_489_461_24e-3;
-    const S3: f64 = -1.984_126_982_985_794_931_34e-4;
-    const S4: f64 = 2.755_731_370_707_006_767_89e-6;
-    const S5: f64 = -2.505_076_025_340_686_341_95e-8;
-    const S6: f64 = 1.589_690_995_211_550_102_21e-10;
-    const C1: f64 = 4.166_666_666_666_660_190_37e-2;
-    const C2: f64 = -1.388_888_888_887_410_957_49e-3;
-    const C3: f64 = 2.480_158_728_947_672_941_78e-5;
-    const C4: f64 = -2.755_731_435_139_066_330_35e-7;
-    const C5: f64 = 2.087_572_321_298_174_827_90e-9;
-    const C6: f64 = -1.135_964_755_778_819_482_65e-11;
+    const S1: f64 = f64::from_bits(0xBFC5_5555_5555_5549);
+    const S2: f64 = f64::from_bits(0x3F81_1111_1110_F8A6);
+    const S3: f64 = f64::from_bits(0xBF2A_01A0_19C1_61D5);
+    const S4: f64 = f64::from_bits(0x3EC7_1DE3_57B1_FE7D);
+    const S5: f64 = f64::from_bits(0xBE5A_E5E6_8A2B_9CEB);
+    const S6: f64 = f64::from_bits(0x3DE5_D93A_5ACF_D57C);
+    const C1: f64 = f64::from_bits(0x3FA5_5555_5555_554C);
+    const C2: f64 = f64::from_bits(0xBF56_C16C_16C1_5177);
+    const C3: f64 = f64::from_bits(0x3EFA_01A0_19CB_1590);
+    const C4: f64 = f64::from_bits(0xBE92_7E4F_809C_52AD);
+    const C5: f64 = f64::from_bits(0x3E21_EE9E_BDB4_B1C4);
+    const C6: f64 = f64::from_bits(0xBDA8_FAE9_BE88_38D4);
     let z = x * x;
     let zz = z * z;
     let rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
