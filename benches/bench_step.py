@@ -76,7 +76,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
     args = ap.parse_args()
-    sizes = [3, 100, 10_000] if args.quick else [3, 100, 10_000, 100_000]
+    sizes = [3, 100, 10_000] if args.quick else [3, 100, 10_000, 100_000, 1_000_000]
     print(
         f"platoon {platoon.__version__}, numpy {np.__version__}, {platform.processor() or platform.machine()}"
     )
@@ -86,7 +86,7 @@ def main() -> None:
     for kind in ("circle", "lissajous"):
         for n in sizes:
             steps = max(10, min(20_000, 2_000_000 // n))
-            one, two, ref = bench(n, kind, steps, 3 if n < 100_000 else 1)
+            one, two, ref = bench(n, kind, steps, 3 if n < 100_000 else 2)
             print(
                 f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}"
             )
@@ -105,6 +105,25 @@ def main() -> None:
         f"core {t * 1e6:.0f} us through platoon.simulate, numpy {t_np * 1e3:.1f} ms, "
         f"ratio {t_np / t:.0f}"
     )
+    bench_batch(1_000 if args.quick else 10_000)
+
+
+def bench_batch(rollouts: int) -> None:
+    """Throughput of a sweep: `rollouts` x (3 robots x 1000 steps), summaries only."""
+    base = platoon.load_scenario("reference-circle-3").with_(steps=1000)
+    kw = np.random.default_rng(0).uniform(0.5, 1.0, rollouts)
+    for threads in (1, None):
+        t = best(
+            lambda threads=threads: platoon.simulate_batch(
+                base, vary={"control.kw": kw}, record="summary", threads=threads, progress=False
+            ),
+            2,
+        )
+        label = "1 thread" if threads == 1 else "all cores"
+        print(
+            f"batch: {rollouts} rollouts x 3 robots x 1000 steps, summary only, {label}: "
+            f"{t:.2f} s ({rollouts * 3000 / t:.3e} robot-steps/s)"
+        )
 
 
 if __name__ == "__main__":
