@@ -1,12 +1,21 @@
 """Type stubs for the compiled core, ``platoon._core`` (checked by ``mypy.stubtest``)."""
 
+from collections.abc import Sequence
 from typing import Any, Literal, final
 
 import numpy as np
 from numpy.typing import NDArray
 
 __version__: str
-__all__ = ["Batch", "Path", "Simulation", "__version__", "alpha", "auto_coordination_gain"]
+__all__ = [
+    "Batch",
+    "Path",
+    "Simulation",
+    "World",
+    "__version__",
+    "alpha",
+    "auto_coordination_gain",
+]
 
 @final
 class Path:
@@ -121,3 +130,65 @@ class Batch:
     @property
     def steps_done(self) -> int:
         """Steps taken so far."""
+
+@final
+class World:
+    """Obstacles, robot bodies (one dict per pose, or one dict for all) and their shared laser."""
+
+    def __new__(
+        cls,
+        obstacles: list[dict[str, Any]],
+        bodies: list[dict[str, Any]] | dict[str, Any],
+        poses: NDArray[np.float64],
+        *,
+        laser: dict[str, Any] | None = None,
+        threads: int | None = None,
+    ) -> World: ...
+    @property
+    def robots(self) -> int:
+        """Number of robots."""
+    @property
+    def obstacles(self) -> int:
+        """Number of obstacles, as given."""
+    @property
+    def samples(self) -> int:
+        """Beams per scan (laser.samples)."""
+    @property
+    def threads(self) -> int | None:
+        """Threads of the world's own pool; None when scans use rayon's global pool."""
+    @property
+    def step(self) -> int:
+        """The step number that keys laser noise (0 at construction, +1 per set_poses)."""
+    @property
+    def poses(self) -> NDArray[np.float64]:
+        """Current robot poses, shape (N, 3): x, y, theta."""
+    @property
+    def laser(self) -> dict[str, Any]:
+        """The laser in use, every field filled in."""
+    def set_poses(self, poses: NDArray[np.float64]) -> None:
+        """Moves every robot to `poses` (N, 3) and advances the step by one."""
+    def scan(self) -> NDArray[np.float32]:
+        """Every robot's laser readings, float32 (N, samples), robots in parallel, GIL released."""
+    def cast_ray(
+        self,
+        origin: Sequence[float],
+        direction: Sequence[float],
+        max_range: float,
+        exclude_robot: int | None = None,
+    ) -> tuple[float, Literal["obstacle", "robot"], int] | None:
+        """First hit of the ray within max_range: (distance, "obstacle" | "robot", index) or None."""
+    def collisions(self) -> list[tuple[int, Literal["obstacle", "robot"], int, float]]:
+        """Every intersection now: (robot, "obstacle" | "robot", index, depth), sorted."""
+    def intersects_obstacle(self, robot: int, pose: Sequence[float] | None = None) -> bool:
+        """Whether robot `robot`'s body, at `pose` (default: its current pose), touches an obstacle."""
+    def point_is_free(self, x: float, y: float) -> bool:
+        """Whether the point lies outside every obstacle (walls count as occupied)."""
+    @staticmethod
+    def rectangles_from_bitmap(
+        occupied: NDArray[np.bool_],
+        center: Sequence[float],
+        size: Sequence[float],
+        *,
+        fit: Literal["occupied_bounds", "whole_image"] = "occupied_bounds",
+    ) -> list[dict[str, Any]]:
+        """Occupied pixels (bool (H, W), row 0 on top) as box obstacle dicts, stretched to `size`."""

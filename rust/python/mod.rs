@@ -5,6 +5,7 @@ mod convert;
 mod path;
 mod repulsion;
 mod simulation;
+mod world;
 
 use crate::CoreError;
 use pyo3::prelude::*;
@@ -37,6 +38,8 @@ pub mod _core {
     use super::repulsion::{alpha, auto_coordination_gain};
     #[pymodule_export]
     use super::simulation::PySimulation;
+    #[pymodule_export]
+    use super::world::PyWorld;
 
     use pyo3::prelude::*;
 

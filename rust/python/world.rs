@@ -1,0 +1,419 @@
+//! `platoon._core.World`: obstacles, robot bodies and one laser model, with parallel scans, ray
+//! casts and contact queries (the heavy calls release the GIL).
+
+use super::convert::array_vec;
+use crate::world::{
+    bitmap_obstacles, thread_pool, BitmapFit, BitmapPlacement, Body, Hit, LaserSpec, Obstacle, World,
+};
+use crate::CoreError;
+use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::conversion::FromPyObjectOwned;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use rayon::ThreadPool;
+
+/// Obstacles, robot bodies (one dict per pose, or one dict for all) and their shared laser.
+#[pyclass(name = "World", module = "platoon._core")]
+pub struct PyWorld {
+    world: World,
+    laser: LaserSpec,
+    pool: Option<ThreadPool>,
+    threads: Option<usize>,
+}
+
+fn invalid(field: impl Into<String>, message: impl Into<String>) -> PyErr {
+    CoreError::invalid(field, message).into()
+}
+
+/// A dict read key by key under a dotted prefix (`world.obstacles[2]`); `finish` rejects keys
+/// nobody asked for.
+struct Dict<'py> {
+    dict: Bound<'py, PyDict>,
+    prefix: String,
+    used: Vec<&'static str>,
+}
+
+impl<'py> Dict<'py> {
+    fn new(value: &Bound<'py, PyAny>, prefix: String) -> PyResult<Self> {
+        let dict = value.cast::<PyDict>().map_err(|_| invalid(&prefix, "must be a dict"))?.clone();
+        Ok(Dict { dict, prefix, used: Vec::new() })
+    }
+
+    fn name(&self, key: &str) -> String {
+        format!("{}.{key}", self.prefix)
+    }
+
+    fn get(&mut self, key: &'static str) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.used.push(key);
+        Ok(self.dict.get_item(key)?.filter(|v| !v.is_none()))
+    }
+
+    fn required(&mut self, key: &'static str) -> PyResult<Bound<'py, PyAny>> {
+        self.get(key)?.ok_or_else(|| invalid(self.name(key), "is required"))
+    }
+
+    fn f64(&mut self, key: &'static str, default: Option<f64>) -> PyResult<f64> {
+        match (self.get(key)?, default) {
+            (Some(v), _) => v.extract::<f64>().map_err(|_| invalid(self.name(key), "must be a number")),
+            (None, Some(d)) => Ok(d),
+            (None, None) => Err(invalid(self.name(key), "is required")),
+        }
+    }
+
+    fn int<T: FromPyObjectOwned<'py>>(&mut self, key: &'static str, default: T, what: &str) -> PyResult<T> {
+        match self.get(key)? {
+            Some(v) => v.extract::<T>().map_err(|_| invalid(self.name(key), format!("must be {what}"))),
+            None => Ok(default),
+        }
+    }
+
+    fn bool(&mut self, key: &'static str, default: bool) -> PyResult<bool> {
+        match self.get(key)? {
+            Some(v) => v.extract::<bool>().map_err(|_| invalid(self.name(key), "must be true or false")),
+            None => Ok(default),
+        }
+    }
+
+    fn point<const N: usize>(&mut self, key: &'static str, default: Option<[f64; N]>) -> PyResult<[f64; N]> {
+        match (self.get(key)?, default) {
+            (Some(v), _) => numbers(&v, &self.name(key)),
+            (None, Some(d)) => Ok(d),
+            (None, None) => Err(invalid(self.name(key), "is required")),
+        }
+    }
+
+    fn points(&mut self, key: &'static str) -> PyResult<Vec<[f64; 2]>> {
+        let field = self.name(key);
+        let v = self.required(key)?;
+        let items: Vec<Bound<'py, PyAny>> =
+            v.extract().map_err(|_| invalid(&field, "must be a list of [x, y] points"))?;
+        items.iter().enumerate().map(|(i, p)| numbers(p, &format!("{field}[{i}]"))).collect()
+    }
+
+    fn kind(&mut self, allowed: &[&str]) -> PyResult<String> {
+        let field = self.name("type");
+        let v = self.required("type")?;
+        let kind: String = v.extract().map_err(|_| invalid(&field, "must be a string"))?;
+        if !allowed.contains(&kind.as_str()) {
+            return Err(invalid(field, format!("unknown type '{kind}'; allowed: {}", allowed.join(", "))));
+        }
+        Ok(kind)
+    }
+
+    fn finish(self) -> PyResult<()> {
+        for k in self.dict.keys() {
+            let k: String = k.str()?.extract()?;
+            if !self.used.contains(&k.as_str()) {
+                let mut allowed = self.used.clone();
+                allowed.sort_unstable();
+                return Err(invalid(self.name(&k), format!("unknown key; allowed: {}", allowed.join(", "))));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Exactly `N` numbers (a list, tuple or 1-D array), naming `field` otherwise.
+fn numbers<const N: usize>(v: &Bound<'_, PyAny>, field: &str) -> PyResult<[f64; N]> {
+    let what = || if N == 2 { "[x, y]".to_string() } else { format!("{N} numbers") };
+    let xs: Vec<f64> = v.extract().map_err(|_| invalid(field, format!("must be {}", what())))?;
+    xs.try_into()
+        .map_err(|xs: Vec<f64>| invalid(field, format!("must be {}, got {} numbers", what(), xs.len())))
+}
+
+fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<Obstacle> {
+    let mut d = Dict::new(value, format!("world.obstacles[{i}]"))?;
+    let o = match d.kind(&["box", "disc", "convex", "polygon", "polyline"])?.as_str() {
+        "box" => Obstacle::Box {
+            center: d.point("center", None)?,
+            half_extents: d.point("half_extents", None)?,
+            angle: d.f64("angle", Some(0.0))?,
+        },
+        "disc" => Obstacle::Disc { center: d.point("center", None)?, radius: d.f64("radius", None)? },
+        "convex" => Obstacle::ConvexPolygon { points: d.points("points")? },
+        "polygon" => Obstacle::Polygon { points: d.points("points")? },
+        _ => Obstacle::Polyline { points: d.points("points")?, closed: d.bool("closed", false)? },
+    };
+    d.finish()?;
+    Ok(o)
+}
+
+fn body(value: &Bound<'_, PyAny>, prefix: String) -> PyResult<Body> {
+    let mut d = Dict::new(value, prefix)?;
+    let b = match d.kind(&["box", "disc"])?.as_str() {
+        "box" => Body::Box { half_extents: d.point("half_extents", None)? },
+        _ => Body::Disc { radius: d.f64("radius", None)? },
+    };
+    d.finish()?;
+    Ok(b)
+}
+
+fn laser(value: Option<&Bound<'_, PyAny>>) -> PyResult<LaserSpec> {
+    let dflt = LaserSpec::default();
+    let Some(value) = value.filter(|v| !v.is_none()) else {
+        return Ok(dflt);
+    };
+    let mut d = Dict::new(value, "laser".to_string())?;
+    let spec = LaserSpec {
+        mount: d.point("mount", Some(dflt.mount))?,
+        fov: d.f64("fov", Some(dflt.fov))?,
+        samples: d.int("samples", dflt.samples, "a whole number >= 1")?,
+        range_min: d.f64("range_min", Some(dflt.range_min))?,
+        range_max: d.f64("range_max", Some(dflt.range_max))?,
+        noise_std: d.f64("noise_std", Some(dflt.noise_std))?,
+        seed: d.int("seed", dflt.seed, "a whole number >= 0")?,
+    };
+    d.finish()?;
+    spec.validate()?;
+    Ok(spec)
+}
+
+fn poses(a: &PyReadonlyArrayDyn<'_, f64>, robots: Option<usize>) -> PyResult<Vec<[f64; 3]>> {
+    let (flat, _) = array_vec("world.robot_poses", a, &[robots, Some(3)])?;
+    Ok(flat.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect())
+}
+
+fn hit(h: Hit) -> (&'static str, usize) {
+    match h {
+        Hit::Obstacle(i) => ("obstacle", i),
+        Hit::Robot(i) => ("robot", i),
+    }
+}
+
+fn finite_all(field: &str, v: &[f64]) -> PyResult<()> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be finite, got {v:?}")))
+    }
+}
+
+impl PyWorld {
+    fn robot_index(&self, field: &str, i: usize) -> PyResult<usize> {
+        if i < self.world.robot_count() {
+            Ok(i)
+        } else {
+            Err(invalid(field, format!("no robot {i} among {}", self.world.robot_count())))
+        }
+    }
+}
+
+#[pymethods]
+impl PyWorld {
+    #[new]
+    #[pyo3(signature = (obstacles, bodies, poses, *, laser = None, threads = None))]
+    fn new(
+        py: Python<'_>,
+        obstacles: Vec<Bound<'_, PyAny>>,
+        bodies: Bound<'_, PyAny>,
+        poses: PyReadonlyArrayDyn<'_, f64>,
+        laser: Option<Bound<'_, PyAny>>,
+        threads: Option<usize>,
+    ) -> PyResult<Self> {
+        let obstacles =
+            obstacles.iter().enumerate().map(|(i, o)| obstacle(o, i)).collect::<PyResult<Vec<_>>>()?;
+        let poses = self::poses(&poses, None)?;
+        let n = poses.len();
+        let bodies = if bodies.is_instance_of::<PyDict>() {
+            let b = body(&bodies, "world.robots".to_string())?;
+            b.validate("world.robots")?;
+            vec![b; n]
+        } else {
+            let items: Vec<Bound<'_, PyAny>> = bodies
+                .extract()
+                .map_err(|_| invalid("world.robots", "must be a body dict or a list of them"))?;
+            if items.len() != n {
+                return Err(invalid(
+                    "world.robots",
+                    format!("{} bodies for {n} poses (give one per pose, or one dict for all)", items.len()),
+                ));
+            }
+            items
+                .iter()
+                .enumerate()
+                .map(|(i, b)| body(b, format!("world.robots[{i}]")))
+                .collect::<PyResult<_>>()?
+        };
+        let laser = self::laser(laser.as_ref())?;
+        let pool = threads.map(thread_pool).transpose()?;
+        let world = py.detach(|| World::new(obstacles, bodies, &poses))?;
+        Ok(PyWorld { world, laser, pool, threads })
+    }
+
+    /// Number of robots.
+    #[getter]
+    fn robots(&self) -> usize {
+        self.world.robot_count()
+    }
+
+    /// Number of obstacles, as given.
+    #[getter]
+    fn obstacles(&self) -> usize {
+        self.world.obstacles().len()
+    }
+
+    /// Beams per scan (laser.samples).
+    #[getter]
+    fn samples(&self) -> usize {
+        self.laser.samples
+    }
+
+    /// Threads of the world's own pool; None when scans use rayon's global pool.
+    #[getter]
+    fn threads(&self) -> Option<usize> {
+        self.threads
+    }
+
+    /// The step number that keys laser noise (0 at construction, +1 per set_poses).
+    #[getter]
+    fn step(&self) -> u64 {
+        self.world.step()
+    }
+
+    /// Current robot poses, shape (N, 3): x, y, theta.
+    #[getter]
+    fn poses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let flat: Vec<f64> = self.world.poses().iter().flatten().copied().collect();
+        flat.into_pyarray(py).reshape([self.world.robot_count(), 3])
+    }
+
+    /// The laser in use, every field filled in.
+    #[getter]
+    fn laser<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let l = &self.laser;
+        let d = PyDict::new(py);
+        d.set_item("fov", l.fov)?;
+        d.set_item("samples", l.samples)?;
+        d.set_item("range_min", l.range_min)?;
+        d.set_item("range_max", l.range_max)?;
+        d.set_item("noise_std", l.noise_std)?;
+        d.set_item("seed", l.seed)?;
+        d.set_item("mount", l.mount.to_vec())?;
+        Ok(d)
+    }
+
+    /// Moves every robot to `poses` (N, 3) and advances the step by one.
+    fn set_poses(&mut self, poses: PyReadonlyArrayDyn<'_, f64>) -> PyResult<()> {
+        let poses = self::poses(&poses, Some(self.world.robot_count()))?;
+        Ok(self.world.set_robot_poses(&poses)?)
+    }
+
+    /// Every robot's laser readings, float32 (N, samples), robots in parallel, GIL released.
+    fn scan<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (n, samples) = (self.world.robot_count(), self.laser.samples);
+        let mut out = vec![0.0_f32; n * samples];
+        let (world, laser, pool) = (&self.world, &self.laser, self.pool.as_ref());
+        py.detach(|| world.scan_all(std::slice::from_ref(laser), &mut out, pool))?;
+        out.into_pyarray(py).reshape([n, samples])
+    }
+
+    /// First hit of the ray within max_range: (distance, "obstacle" | "robot", index) or None.
+    #[pyo3(signature = (origin, direction, max_range, exclude_robot = None))]
+    fn cast_ray(
+        &self,
+        origin: [f64; 2],
+        direction: [f64; 2],
+        max_range: f64,
+        exclude_robot: Option<usize>,
+    ) -> PyResult<Option<(f64, &'static str, usize)>> {
+        finite_all("origin", &origin)?;
+        finite_all("direction", &direction)?;
+        if direction == [0.0, 0.0] {
+            return Err(invalid("direction", "must not be zero"));
+        }
+        if max_range.is_nan() || max_range < 0.0 {
+            return Err(invalid("max_range", format!("must be >= 0, got {max_range}")));
+        }
+        if let Some(i) = exclude_robot {
+            self.robot_index("exclude_robot", i)?;
+        }
+        let h = self.world.cast_ray(origin, direction, max_range, exclude_robot);
+        Ok(h.map(|(t, h)| {
+            let (kind, index) = hit(h);
+            (t, kind, index)
+        }))
+    }
+
+    /// Every intersection now: (robot, "obstacle" | "robot", index, depth), sorted.
+    fn collisions(&self, py: Python<'_>) -> Vec<(usize, &'static str, usize, f64)> {
+        let world = &self.world;
+        let contacts = py.detach(|| world.collisions());
+        contacts
+            .into_iter()
+            .map(|(i, c)| {
+                let (kind, index) = hit(c.other);
+                (i, kind, index, c.depth)
+            })
+            .collect()
+    }
+
+    /// Whether robot `robot`'s body, at `pose` (default: its current pose), touches an obstacle.
+    #[pyo3(signature = (robot, pose = None))]
+    fn intersects_obstacle(&self, robot: usize, pose: Option<[f64; 3]>) -> PyResult<bool> {
+        let i = self.robot_index("robot", robot)?;
+        let pose = pose.unwrap_or(self.world.poses()[i]);
+        finite_all("pose", &pose)?;
+        Ok(self.world.intersects_obstacle(&self.world.bodies()[i], pose))
+    }
+
+    /// Whether the point lies outside every obstacle (walls count as occupied).
+    fn point_is_free(&self, x: f64, y: f64) -> PyResult<bool> {
+        finite_all("point", &[x, y])?;
+        Ok(self.world.point_is_free(x, y))
+    }
+
+    /// Occupied pixels (bool (H, W), row 0 on top) as box obstacle dicts, stretched to `size`.
+    #[staticmethod]
+    #[pyo3(signature = (occupied, center, size, *, fit = "occupied_bounds"))]
+    fn rectangles_from_bitmap<'py>(
+        py: Python<'py>,
+        occupied: Bound<'py, PyAny>,
+        center: [f64; 2],
+        size: [f64; 2],
+        fit: &str,
+    ) -> PyResult<Bound<'py, PyList>> {
+        let arr = occupied
+            .cast::<numpy::PyArrayDyn<bool>>()
+            .map_err(|_| invalid("occupied", "must be a bool numpy array of shape (H, W)"))?;
+        let arr = arr.readonly();
+        let shape = arr.shape().to_vec();
+        let [h, w] = shape[..] else {
+            return Err(invalid("occupied", format!("must have shape (H, W), got {shape:?}")));
+        };
+        let img: Vec<bool> = arr.as_array().iter().copied().collect();
+        let fit = match fit {
+            "occupied_bounds" => BitmapFit::OccupiedBounds,
+            "whole_image" => BitmapFit::WholeImage,
+            other => {
+                return Err(invalid(
+                    "fit",
+                    format!("unknown fit '{other}'; allowed: occupied_bounds, whole_image"),
+                ))
+            }
+        };
+        let placement = BitmapPlacement { center, size, fit };
+        let obstacles = py.detach(|| bitmap_obstacles(&img, w, h, &placement))?;
+        let out = PyList::empty(py);
+        for o in obstacles {
+            let Obstacle::Box { center, half_extents, angle } = o else {
+                unreachable!("bitmaps become boxes")
+            };
+            let d = PyDict::new(py);
+            d.set_item("type", "box")?;
+            d.set_item("center", center.to_vec())?;
+            d.set_item("half_extents", half_extents.to_vec())?;
+            d.set_item("angle", angle)?;
+            out.append(d)?;
+        }
+        Ok(out)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "World(robots={}, obstacles={}, samples={})",
+            self.world.robot_count(),
+            self.world.obstacles().len(),
+            self.laser.samples
+        )
+    }
+}
