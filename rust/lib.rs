@@ -12,6 +12,7 @@ pub mod math;
 pub mod neighbors;
 pub mod path;
 pub mod repulsion;
+pub mod robot;
 pub mod sim;
 pub mod target;
 pub mod world;
