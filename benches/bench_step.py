@@ -57,7 +57,7 @@ def bench(n: int, kind: str, steps: int, repeat: int) -> tuple[float, float, flo
     """(core serial, core 2 threads, numpy) robot-steps per second for one size."""
     sc = scenario(n, kind, steps)
     x0, w0 = sc.initial_state
-    platoon.simulate(sc, threads=1)  # warm up
+    platoon.simulate(sc, threads=1, progress=False)  # warm up
     t1 = best(lambda: platoon.simulate(sc, progress=False, threads=1), repeat)
     t2 = best(lambda: platoon.simulate(sc, progress=False, threads=2), repeat)
     s = sc.spacing
