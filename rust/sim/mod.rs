@@ -2,8 +2,10 @@
 
 pub mod batch;
 pub mod point;
+pub mod robots;
 pub mod summary;
 
 pub use batch::{Batch, Out, RowSink};
 pub use point::{AnyPointSim, Frames, PointSim, PointSimSpec, Recorder};
+pub use robots::{EventKind, Mode, RobotFrames, RobotSim, RobotSimSpec};
 pub use summary::{RunSummary, SummaryRecorder, SummarySpec};

@@ -215,6 +215,55 @@ impl<const D: usize> PointSim<D> {
         self.step
     }
 
+    /// Replaces the robots' positions (the measured poses fed back into the DGVF).
+    pub fn set_positions(&mut self, x: &[Vector<D>]) {
+        self.state.x.copy_from_slice(x);
+        self.vel_valid = false;
+    }
+
+    /// Follows robots that move by themselves: takes their positions `x` as the state,
+    /// evaluates the field there (the velocities returned: what the robots should track), then
+    /// advances only w and w* over `dt` in `substeps` Euler steps at those positions.
+    ///
+    /// Substeps because robots far from the path (or slower than the field) keep a large path
+    /// error, which makes the w dynamics stiff: dt k (|f'|^2 - phi . f'') can exceed 2.
+    pub fn follow(&mut self, x: &[Vector<D>], dt: Real, substeps: u32) -> CoreResult<Vec<Vector<D>>> {
+        self.set_positions(x);
+        self.ensure_velocities();
+        let ux = self.vel.ux.clone();
+        let period = self.state.target.period;
+        let h = dt / substeps.max(1) as Real;
+        let mut ok = true;
+        for sub in 0..substeps.max(1) {
+            if sub > 0 {
+                self.vel_valid = false;
+                self.ensure_velocities();
+            }
+            for (w, uw) in self.state.w.iter_mut().zip(&self.vel.uw) {
+                let next = *w + h * uw;
+                *w = period.map_or(next, |p| wrap(next, p));
+                ok &= w.is_finite();
+            }
+            self.state.target.w_star = self.state.target.advanced(h);
+        }
+        self.step += 1;
+        if !ok {
+            return Err(CoreError::NonFinite {
+                step: self.step,
+                robot: self.state.w.iter().position(|w| !w.is_finite()).unwrap_or(0),
+                hint: "the field at the robots' poses is not finite".into(),
+            });
+        }
+        self.vel_valid = false;
+        Ok(ux)
+    }
+
+    /// The velocities at the current state (evaluated if needed).
+    pub fn velocities(&mut self) -> &Velocities<D> {
+        self.ensure_velocities();
+        &self.vel
+    }
+
     fn ensure_velocities(&mut self) {
         if !self.vel_valid {
             let s = &self.state;
