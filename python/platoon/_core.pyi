@@ -10,6 +10,7 @@ __version__: str
 __all__ = [
     "Batch",
     "Path",
+    "RobotSimulation",
     "Simulation",
     "World",
     "__version__",
@@ -192,3 +193,49 @@ class World:
         fit: Literal["occupied_bounds", "whole_image"] = "occupied_bounds",
     ) -> list[dict[str, Any]]:
         """Occupied pixels (bool (H, W), row 0 on top) as box obstacle dicts, stretched to `size`."""
+
+@final
+class RobotSimulation:
+    """Differential-drive robots in a world under a DGVF planner or following its field."""
+
+    def __new__(
+        cls,
+        planner: Simulation,
+        poses: NDArray[np.float64],
+        *,
+        obstacles: list[dict[str, Any]],
+        body: dict[str, Any],
+        laser: dict[str, Any] | None = None,
+        controller: str,
+        controller_params: dict[str, float] | None = None,
+        limits: dict[str, float] | None = None,
+        control_period: float = 0.1,
+        mode: str = "goal_barrier",
+        feedback: str = "planned",
+        odometry: dict[str, float] | None = None,
+        stall: bool = True,
+        threads: int | None = None,
+    ) -> RobotSimulation: ...
+    @property
+    def robots(self) -> int:
+        """Robots."""
+    @property
+    def samples(self) -> int:
+        """Beams per scan (0 without a laser)."""
+    @property
+    def steps_done(self) -> int:
+        """Control periods so far."""
+    @property
+    def planner_steps(self) -> int:
+        """DGVF steps the planner has taken."""
+    @property
+    def coordination_gain(self) -> float:
+        """The coordination gain C the planner uses."""
+    def advance(
+        self, steps: int, record_every: int = 1, scan_every: int = 0
+    ) -> dict[str, NDArray[Any]]:
+        """Runs `steps` control periods; returns the recorded rows (and scans)."""
+    def snapshot(self, scan: bool = False) -> dict[str, NDArray[Any]]:
+        """The current state as one row."""
+    def events(self) -> tuple[NDArray[np.float64], NDArray[np.uint32], NDArray[np.uint8]]:
+        """Every event so far: times, robots, kind codes."""

@@ -488,6 +488,7 @@ class Scenario:
     integrator: Integrator = "euler"
     record_every: int = 1
     description: str = ""
+    robot_mode: Any = None  # platoon.robots.RobotMode: robots, world, laser (robot runs)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -500,6 +501,10 @@ class Scenario:
         object.__setattr__(self, "record_every", _int("record_every", self.record_every, 1))
         self.control.k_per_axis(self.path.dim)
         self.initial_state  # noqa: B018  (dimension checks)
+        if self.robot_mode is not None and self.path.dim != 2:
+            raise ConfigError(
+                "path", f"robots drive on the plane: the path must be 2-D, not {self.path.dim}-D"
+            )
 
     @cached_property
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -569,6 +574,8 @@ class Scenario:
             "target": {"w0": self.target.w0},
             "robots": self.robots.to_dict(),
         }
+        if self.robot_mode is not None:
+            out |= self.robot_mode.to_tables()
         return out
 
     def to_toml(self, *, resolved: bool = False) -> str:
@@ -576,18 +583,21 @@ class Scenario:
         return dump_toml(self.to_dict(resolved=resolved))
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> Scenario:
-        """Builds a scenario from TOML tables, rejecting unknown keys."""
-        return _scenario_from_dict(data)
+    def from_dict(cls, data: Mapping[str, Any], *, base: Path | None = None) -> Scenario:
+        """Builds a scenario from TOML tables, rejecting unknown keys; ``base`` is the folder
+        that relative file names (a Stage world) are resolved against."""
+        return _scenario_from_dict(data, base)
 
     @classmethod
-    def from_toml(cls, text: str, *, source: str = "<string>") -> Scenario:
+    def from_toml(
+        cls, text: str, *, source: str = "<string>", base: Path | None = None
+    ) -> Scenario:
         """Parses a TOML document; malformed TOML is a ConfigError naming line and column."""
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(source, f"malformed TOML: {e}") from None
-        return _scenario_from_dict(data)
+        return _scenario_from_dict(data, base)
 
 
 # --------------------------------------------------------------------------- writing TOML
@@ -633,6 +643,7 @@ def _is_table(v: Any) -> bool:
 
 _TOP = ("name", "description", "steps", "dt", "integrator", "record_every")
 _TABLES = ("path", "control", "spacing", "target", "robots")
+_ROBOT_TABLES = ("robot", "orchestration", "laser", "world")
 
 
 def _table(data: Mapping[str, Any], key: str, required: bool) -> dict[str, Any]:
@@ -705,10 +716,10 @@ def _path_from_dict(table: Mapping[str, Any]) -> PathSpec:
     return _init(cls, "path", kwargs)
 
 
-def _scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
+def _scenario_from_dict(data: Mapping[str, Any], base: Path | None = None) -> Scenario:
     for k in data:
-        if k not in _TOP and k not in _TABLES:
-            allowed = (*_TOP, *_TABLES)
+        if k not in _TOP and k not in _TABLES and k not in _ROBOT_TABLES:
+            allowed = (*_TOP, *_TABLES, *_ROBOT_TABLES)
             raise ConfigError(
                 k, f"unknown key{_suggest(k, allowed)} (allowed: {', '.join(allowed)})"
             )
@@ -727,11 +738,21 @@ def _scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     )
     target = _init(Target, "target", _take(_table(data, "target", False), "target", ["w0"], ["w0"]))
     rob = _take(_table(data, "robots", True), "robots", [f.name for f in fields(Robots)])
+    robot_mode = None
+    if any(t in data for t in _ROBOT_TABLES):
+        from .robots import parse
+
+        robot_mode, from_world = parse({t: data[t] for t in _ROBOT_TABLES if t in data}, base)
+        if from_world and "x" not in rob and "count" not in rob:
+            rob["x"] = from_world["x"]
+            if robot_mode.theta is None:
+                robot_mode = replace(robot_mode, theta=tuple(float(v) for v in from_world["theta"]))
     robots = _init(Robots, "robots", rob)
     top = {k: data[k] for k in _TOP if k in data}
     return Scenario(
-        path=path, control=control, spacing=spacing, target=target, robots=robots, **top
-    )
+        path=path, control=control, spacing=spacing, target=target, robots=robots,
+        robot_mode=robot_mode, **top,
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- loading
@@ -751,7 +772,7 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
             text = p.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:
             raise ConfigError(str(p), f"cannot read: {e}") from None
-        return Scenario.from_toml(text, source=str(p))
+        return Scenario.from_toml(text, source=str(p), base=p.resolve().parent)
     name = str(path_or_name)
     names = builtin_scenarios()
     if name in names:

@@ -163,6 +163,8 @@ def simulate(
     if changes:
         scenario = scenario.with_(**changes)
     check_scenario(scenario)
+    if scenario.robot_mode is not None:
+        return _simulate_robots(scenario, progress=progress, threads=threads)
     if threads is not None and (
         isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
     ):
@@ -233,6 +235,60 @@ def deferred_interrupt() -> Iterator[_Interrupt]:
         yield state
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def _simulate_robots(
+    scenario: Scenario, *, progress: bool | None, threads: int | None
+) -> Trajectory:
+    """The robot mode: control periods in chunks, events and scans recorded."""
+    from .robots import core_args, event_table, initial_poses
+
+    mode = scenario.robot_mode
+    planner = _build(scenario, scenario.integrator, 1)
+    poses = initial_poses(mode, scenario.initial_state[0])
+    sim = _core.RobotSimulation(
+        planner, np.ascontiguousarray(poses), threads=threads, **core_args(mode)
+    )
+    total, every = scenario.steps, scenario.record_every
+    samples = max(sim.samples, 1)
+    chunk = max(1, CHUNK_ROBOT_STEPS // (scenario.n_robots * (1 + samples // 20)))
+    show = progress if progress is not None else scenario.n_robots * total * samples >= 5 * 10**7
+    bar = progress_bar(show, total, scenario.name)
+    parts: list[dict[str, np.ndarray]] = []
+    interrupted = False
+    with deferred_interrupt() as stop:
+        try:
+            done = 0
+            while done < total and not stop.requested:
+                todo = min(chunk, total - done)
+                parts.append(sim.advance(todo, every, mode.record_scan_every))
+                done += todo
+                bar.update(todo)
+        finally:
+            bar.close()
+        parts.append(sim.snapshot(mode.record_scan_every > 0))
+        interrupted = stop.requested
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    traj = Trajectory(
+        scenario=scenario,
+        t=cat["t"],
+        x=np.ascontiguousarray(cat["pose"][:, :, :2]),
+        w=cat["w"],
+        w_star=cat["w_star"],
+        repulsion=cat["repulsion"],
+        path_error=cat["path_error"],
+        coordination_gain=sim.coordination_gain,
+        complete=not interrupted,
+        pose=cat["pose"],
+        goal=cat["goal"],
+        cmd=cat["cmd"],
+        scan=cat["scan"] if mode.record_scan_every > 0 else None,
+        scan_t=cat["scan_t"] if mode.record_scan_every > 0 else None,
+        events=event_table(*sim.events()),
+    )
+    if interrupted:
+        raise SimulationInterrupted(traj)
+    return traj
 
 
 class _Sink:

@@ -14,6 +14,8 @@ from .config import Scenario
 from .errors import ConfigError
 
 ARRAYS = ("t", "x", "w", "w_star", "repulsion", "path_error")
+#: The extra arrays of robot runs.
+ROBOT_ARRAYS = ("pose", "goal", "cmd", "scan", "scan_t")
 #: The folder of a streamed run: one .npy file per array, filled in place, and meta.json.
 FRAMES = "frames"
 
@@ -37,6 +39,15 @@ class Trajectory:
     path_error: np.ndarray
     coordination_gain: float
     complete: bool = True
+    # Robot runs only (None otherwise): true poses (S, N, 3), goals (S, N, 2) (the field's
+    # velocity in continuous mode), commands v, omega (S, N, 2), scans (K, N, samples) float32
+    # at times scan_t (K,), and the event table {"t", "robot", "kind", "names"}.
+    pose: np.ndarray | None = None
+    goal: np.ndarray | None = None
+    cmd: np.ndarray | None = None
+    scan: np.ndarray | None = None
+    scan_t: np.ndarray | None = None
+    events: dict[str, np.ndarray] | None = None
 
     @property
     def n_robots(self) -> int:
@@ -62,6 +73,11 @@ class Trajectory:
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         arrays = {name: getattr(self, name) for name in ARRAYS}
+        for name in ROBOT_ARRAYS:
+            if getattr(self, name) is not None:
+                arrays[name] = getattr(self, name)
+        if self.events is not None:
+            arrays |= {f"event_{k}": v for k, v in self.events.items() if k != "names"}
         tmp = d / "trajectory.npz.part"
         with tmp.open("wb") as fh:
             np.savez(
@@ -108,6 +124,13 @@ def load_trajectory(directory: str | Path, *, mmap: bool = True) -> Trajectory:
                 if missing:
                     raise ConfigError(str(npz), f"missing arrays: {', '.join(missing)}")
                 arrays = {a: data[a] for a in ARRAYS}
+                arrays |= {a: data[a] for a in ROBOT_ARRAYS if a in data}
+                if "event_t" in data:
+                    from .robots import event_table
+
+                    arrays["events"] = event_table(
+                        data["event_t"], data["event_robot"], data["event_kind"]
+                    )
                 c = float(data["coordination_gain"]) if "coordination_gain" in data else math.nan
                 complete = bool(data["complete"]) if "complete" in data else True
         else:

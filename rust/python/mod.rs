@@ -4,6 +4,7 @@ mod batch;
 mod convert;
 mod path;
 mod repulsion;
+mod robots;
 mod simulation;
 mod world;
 
@@ -36,6 +37,8 @@ pub mod _core {
     use super::path::PyPath;
     #[pymodule_export]
     use super::repulsion::{alpha, auto_coordination_gain};
+    #[pymodule_export]
+    use super::robots::PyRobotSimulation;
     #[pymodule_export]
     use super::simulation::PySimulation;
     #[pymodule_export]

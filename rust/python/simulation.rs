@@ -15,6 +15,7 @@ use pyo3::types::PyDict;
 pub struct PySimulation {
     sim: AnyPointSim,
     period: Option<f64>,
+    spec: PointSimSpec,
 }
 
 fn frames_to_dict<'py>(py: Python<'py>, f: Frames) -> PyResult<Bound<'py, PyDict>> {
@@ -33,6 +34,11 @@ impl PySimulation {
     /// The core simulation.
     pub(crate) fn inner(&self) -> &AnyPointSim {
         &self.sim
+    }
+
+    /// The validated spec it was built from.
+    pub(crate) fn spec(&self) -> &PointSimSpec {
+        &self.spec
     }
 
     /// The path's period (closed paths).
@@ -92,7 +98,7 @@ impl PySimulation {
             alpha_max,
             threads,
         };
-        Ok(PySimulation { sim: spec.build()?, period: path.path.period() })
+        Ok(PySimulation { sim: spec.build()?, period: path.path.period(), spec })
     }
 
     /// Robots in the platoon.

@@ -121,7 +121,7 @@ fn numbers<const N: usize>(v: &Bound<'_, PyAny>, field: &str) -> PyResult<[f64; 
         .map_err(|xs: Vec<f64>| invalid(field, format!("must be {}, got {} numbers", what(), xs.len())))
 }
 
-fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<Obstacle> {
+pub(crate) fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<Obstacle> {
     let mut d = Dict::new(value, format!("world.obstacles[{i}]"))?;
     let o = match d.kind(&["box", "disc", "convex", "polygon", "polyline"])?.as_str() {
         "box" => Obstacle::Box {
@@ -138,7 +138,7 @@ fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<Obstacle> {
     Ok(o)
 }
 
-fn body(value: &Bound<'_, PyAny>, prefix: String) -> PyResult<Body> {
+pub(crate) fn body(value: &Bound<'_, PyAny>, prefix: String) -> PyResult<Body> {
     let mut d = Dict::new(value, prefix)?;
     let b = match d.kind(&["box", "disc"])?.as_str() {
         "box" => Body::Box { half_extents: d.point("half_extents", None)? },
@@ -148,7 +148,7 @@ fn body(value: &Bound<'_, PyAny>, prefix: String) -> PyResult<Body> {
     Ok(b)
 }
 
-fn laser(value: Option<&Bound<'_, PyAny>>) -> PyResult<LaserSpec> {
+pub(crate) fn laser(value: Option<&Bound<'_, PyAny>>) -> PyResult<LaserSpec> {
     let dflt = LaserSpec::default();
     let Some(value) = value.filter(|v| !v.is_none()) else {
         return Ok(dflt);

@@ -1,0 +1,146 @@
+"""The robot mode end to end: the reference's robots, Stage worlds, controllers, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import platoon
+from platoon import ConfigError
+
+
+def _on_circle(traj, radius, tol):
+    p = traj.pose[-1]
+    return np.abs(np.hypot(p[:, 0], p[:, 1]) - radius).max() < tol
+
+
+def test_reference_robot_mode_ends_on_the_circle_in_order():
+    traj = platoon.simulate(platoon.load_scenario("reference-robots-3"))
+    assert traj.pose.shape == (601, 3, 3) and traj.goal.shape == (601, 3, 2)
+    assert traj.cmd.shape == (601, 3, 2)
+    assert _on_circle(traj, 1.8, 0.1)
+    # Ordered: the planner's platoon at d_opt, and the robots around the circle in its order.
+    s = platoon.metrics.summary(traj)
+    assert s.order_settled
+    np.testing.assert_allclose(s.final_gaps, math.radians(30), atol=1e-6)
+    angles = np.arctan2(traj.pose[-1, :, 1], traj.pose[-1, :, 0])
+    robots_order = platoon.metrics.circular_order(angles[None, :], 2 * math.pi)[0]
+    planner_order = platoon.metrics.circular_order(traj.w[-1:], 2 * math.pi)[0]
+    assert list(robots_order) == list(planner_order)
+    # Events: every goal round is handed to all three robots, and all arrive before the next.
+    names = list(traj.events["names"])
+    goals, arrived = names.count("goal"), names.count("arrived")
+    assert goals % 3 == 0 and goals > 300
+    assert goals - 3 <= arrived <= goals
+    # Commands are the reference's bang-bang set: stop, turn +-0.5 rad/s, or drive 0.5 m/s.
+    cmds = {tuple(c) for c in traj.cmd.reshape(-1, 2).round(12)}
+    assert cmds <= {(0.0, 0.0), (0.0, 0.5), (0.0, -0.5), (0.5, 0.0)}
+
+
+def test_robot_runs_save_and_load(tmp_path):
+    sc = platoon.load_scenario("reference-robots-3").with_(steps=400)
+    traj = platoon.simulate(sc)
+    traj.save(tmp_path)
+    back = platoon.load_trajectory(tmp_path)
+    np.testing.assert_array_equal(back.pose, traj.pose)
+    np.testing.assert_array_equal(back.events["kind"], traj.events["kind"])
+    assert list(back.events["names"]) == list(traj.events["names"])
+    assert back.scenario.robot_mode == traj.scenario.robot_mode
+
+
+def test_stage_world_gives_the_robots_and_laser(reference_dir, tmp_path):
+    f = tmp_path / "robots.toml"
+    f.write_text(
+        f"""
+name = "stage"
+steps = 300
+dt = 0.1
+[path]
+type = "circle"
+radius = 1.8
+[control]
+speed = -1.0
+kw = 1.0
+[spacing]
+d_opt_deg = 30
+r_deg = 15
+r_top_deg = 5
+[robots]
+w = [0.5, 1.0, 1.5]
+[robot]
+controller = "turn_then_go"
+[world]
+stage = "{reference_dir / "simulationWorld.world"}"
+"""
+    )
+    sc = platoon.load_scenario(f)
+    np.testing.assert_array_equal(sc.initial_state[0], [[-2, -2], [-3.5, 4], [2, 3.75]])
+    mode = sc.robot_mode
+    assert mode.theta == (0.0, 0.0, 0.0)
+    assert mode.body == {"type": "box", "size": [0.15, 0.15]}
+    assert mode.laser.samples == 1081 and mode.laser.fov == pytest.approx(math.pi)
+    assert mode.laser.range_max == 30
+    traj = platoon.simulate(sc)
+    ref = platoon.simulate(
+        platoon.load_scenario("reference-robots-3").with_(steps=300, record_every=1)
+    )
+    np.testing.assert_array_equal(traj.pose, ref.pose)
+
+
+def _first_on_circle(traj, radius, tol):
+    d = np.abs(np.hypot(traj.pose[:, :, 0], traj.pose[:, :, 1]) - radius).max(axis=1)
+    bad = np.nonzero(d >= tol)[0]
+    return float(traj.t[bad[-1] + 1]) if bad.size and bad[-1] + 1 < len(d) else math.inf
+
+
+def test_field_mode_converges_sooner_with_fewer_collisions():
+    # The target's pace along the path, |s| a = 0.36 m/s, within the robots' 0.5 m/s: a field
+    # faster than the robots can drive is not one they can follow.
+    base = platoon.load_scenario("reference-robots-3").with_(steps=3000, record_every=1)
+    base = base.with_(control=platoon.Control(k=3.0, speed=-0.2, kw=1.0, D=1.0))
+    goal = platoon.simulate(base)
+    field_mode = platoon.robots.RobotMode(controller="field", mode="continuous")
+    field = platoon.simulate(base.with_(robot_mode=field_mode))
+    t_goal, t_field = _first_on_circle(goal, 1.8, 0.1), _first_on_circle(field, 1.8, 0.1)
+    collisions = [list(tr.events["names"]).count("collision") for tr in (goal, field)]
+    print(
+        f"on the circle within 0.1 m: turn_then_go {t_goal:.1f} s, field {t_field:.1f} s; collisions {collisions}"
+    )
+    assert t_field < t_goal < math.inf
+    assert collisions[1] <= collisions[0]
+    np.testing.assert_allclose(
+        platoon.metrics.summary(field).final_gaps, math.radians(30), atol=1e-6
+    )
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"robot": {"controller": "teleport"}}, "robot.controller"),
+        ({"robot": {"control_period": 0.5}}, "robot.control_period"),
+        ({"robot": {"controller": "field"}}, "robot.controller"),  # field needs continuous
+        ({"laser": {"samples": 0}}, "laser.samples"),
+        ({"laser": {"fov": 7.0}}, "laser.fov"),
+        ({"orchestration": {"mode": "async"}}, "orchestration.mode"),
+        ({"orchestration": {"feedback": "guessed"}}, "orchestration.feedback"),
+        (
+            {"world": {"obstacles": [{"type": "disc", "center": [-2, -2], "radius": 0.3}]}},
+            "robots.pose[0]",
+        ),
+        (
+            {"world": {"obstacles": [{"type": "disc", "center": [5, 5], "radius": -1}]}},
+            "world.obstacles[0].radius",
+        ),
+        ({"world": {"stage": "/no/such.world"}}, "/no/such.world"),
+        ({"robot": {"spped": 1}}, "robot.spped"),
+    ],
+)
+def test_bad_robot_input_names_the_field(change, field):
+    data = platoon.load_scenario("reference-robots-3").to_dict()
+    for table, values in change.items():
+        data.setdefault(table, {}).update(values)
+    with pytest.raises(ConfigError) as e:
+        platoon.simulate(platoon.Scenario.from_dict(data).with_(steps=2))
+    assert e.value.field == field, str(e.value)
