@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,7 +102,7 @@ def test_field_mode_converges_sooner_with_fewer_collisions():
     base = platoon.load_scenario("reference-robots-3").with_(steps=3000, record_every=1)
     base = base.with_(control=platoon.Control(k=3.0, speed=-0.2, kw=1.0, D=1.0))
     goal = platoon.simulate(base)
-    field_mode = platoon.robots.RobotMode(controller="field", mode="continuous")
+    field_mode = platoon.RobotMode(controller="field", mode="continuous")
     field = platoon.simulate(base.with_(robot_mode=field_mode))
     t_goal, t_field = _first_on_circle(goal, 1.8, 0.1), _first_on_circle(field, 1.8, 0.1)
     collisions = [list(tr.events["names"]).count("collision") for tr in (goal, field)]
@@ -144,3 +145,40 @@ def test_bad_robot_input_names_the_field(change, field):
     with pytest.raises(ConfigError) as e:
         platoon.simulate(platoon.Scenario.from_dict(data).with_(steps=2))
     assert e.value.field == field, str(e.value)
+
+
+def test_a_cave_floorplan_world_builds_and_runs(reference_dir, tmp_path):
+    cave = Path(__file__).parent / "data" / "stage" / "cave.world"
+    sc = platoon.load_scenario("reference-robots-3")
+    data = sc.to_dict()
+    data["world"] = {"stage": str(cave)}
+    data["robot"]["controller"] = "turn_then_go"
+    data["laser"]["record_scan_every"] = 10
+    world = platoon.Scenario.from_dict(data)
+    boxes = [o for o in world.robot_mode.obstacles if o["type"] == "box"]
+    assert len(boxes) == 243  # the cave's dark pixels as merged boxes (see test_stage)
+    # The reference robots at (-2, -2), (-3.5, 4), (2, 3.75) are in free space in the cave?
+    core = platoon._core.World(list(world.robot_mode.obstacles), [], np.zeros((0, 3)))
+    free = [core.point_is_free(x, y) for x, y in world.initial_state[0]]
+    if not all(free):
+        # Put them where the cave is free, near the circle, to run.
+        rng = np.random.default_rng(5)
+        spots = []
+        while len(spots) < 3:
+            a = rng.uniform(-math.pi, math.pi)
+            x, y = 2.6 * math.cos(a), 2.6 * math.sin(a)
+            if all(core.point_is_free(x + dx, y + dy) for dx in (-0.2, 0.2) for dy in (-0.2, 0.2)):
+                spots.append([x, y])
+        data["robots"]["x"] = spots
+        world = platoon.Scenario.from_dict(data)
+    traj = platoon.simulate(world.with_(steps=300))
+    assert traj.scan.shape[1:] == (3, 1081) and traj.scan.dtype == np.float32
+    assert traj.scan.min() >= 0 and traj.scan.max() <= 30
+    assert (traj.scan < 30).mean() > 0.5  # the cave's walls are seen
+    from platoon.plot import save_figures
+
+    files = save_figures(traj, tmp_path)
+    names = {f.name for f in files}
+    assert {"world.png", "scan.png"} <= names
+    for f in files:
+        assert f.read_bytes()[:4] == b"\x89PNG" and f.stat().st_size > 5000

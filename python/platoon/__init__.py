@@ -38,6 +38,7 @@ from .config import (
     builtin_scenarios,
     load_scenario,
 )
+from .robots import Laser, RobotMode
 from .simulate import simulate
 from .trajectory import Trajectory, load_trajectory
 
@@ -49,6 +50,7 @@ __all__ = [
     "Ellipse",
     "Expression",
     "Helix",
+    "Laser",
     "Line",
     "Lissajous",
     "Lissajous3d",
@@ -56,6 +58,7 @@ __all__ = [
     "PathSpec",
     "PlatoonError",
     "PlatoonWarning",
+    "RobotMode",
     "Robots",
     "Scenario",
     "SimulationError",

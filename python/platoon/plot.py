@@ -292,13 +292,140 @@ FIGURES: dict[str, Callable[[Trajectory], Figure]] = {
 }
 
 
+def _obstacle_patches(ax: Axes, obstacles: Sequence[Any]) -> None:
+    from matplotlib.patches import Circle as DiscPatch
+    from matplotlib.patches import Polygon as PolyPatch
+
+    style = {"facecolor": "0.55", "edgecolor": "0.25", "linewidth": 0.5, "zorder": 1}
+    for o in obstacles:
+        kind = o.get("type")
+        if kind == "box":
+            (cx, cy), (hx, hy) = o["center"], o["half_extents"]
+            a = float(o.get("angle", 0.0))
+            c, s_ = math.cos(a), math.sin(a)
+            corners = [
+                (cx + c * u - s_ * v, cy + s_ * u + c * v)
+                for u, v in ((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy))
+            ]
+            ax.add_patch(PolyPatch(corners, closed=True, **style))
+        elif kind == "disc":
+            ax.add_patch(DiscPatch(o["center"], o["radius"], **style))
+        elif kind in ("convex", "polygon"):
+            ax.add_patch(PolyPatch(o["points"], closed=True, **style))
+        elif kind == "polyline":
+            pts = np.asarray(o["points"], dtype=float)
+            if o.get("closed"):
+                pts = np.vstack([pts, pts[:1]])
+            ax.plot(pts[:, 0], pts[:, 1], color="0.25", linewidth=2, zorder=1)
+
+
+def world_figure(traj: Trajectory) -> Figure:
+    """The world of a robot run: obstacles, the desired path, each robot's path with its start
+    and end pose, and a cross where a robot collided."""
+    mode = traj.scenario.robot_mode
+    fig = _new_figure((8.0, 6.5))
+    ax = fig.add_subplot(1, 1, 1)
+    _obstacle_patches(ax, mode.obstacles if mode is not None else ())
+    path = _desired_path(traj)
+    ax.plot(path[:, 0], path[:, 1], "k--", linewidth=1.0, label="desired path", zorder=3)
+    pose = (
+        traj.pose
+        if traj.pose is not None
+        else np.concatenate([traj.x, np.zeros((*traj.x.shape[:2], 1))], axis=2)
+    )
+    rows = thin_rows(len(traj))
+    colors = _colors(traj.n_robots)
+    for i in pick_robots(traj.n_robots):
+        ax.plot(
+            pose[rows, i, 0],
+            pose[rows, i, 1],
+            color=colors[i],
+            linewidth=1.0,
+            label=_robot_label(traj, i),
+            zorder=2,
+        )
+        for p, fill in ((pose[0, i], "none"), (pose[-1, i], colors[i])):
+            ax.plot(p[0], p[1], "o", mfc=fill, mec=colors[i], zorder=4)
+            ax.annotate("", xy=(p[0] + 0.25 * math.cos(p[2]), p[1] + 0.25 * math.sin(p[2])), xytext=(p[0], p[1]),
+                        arrowprops={"arrowstyle": "->", "color": colors[i]}, zorder=4)  # fmt: skip
+    if traj.events is not None and len(traj.events["t"]):
+        hit = traj.events["names"] == "collision"
+        if hit.any():
+            idx = np.clip(np.searchsorted(traj.t, traj.events["t"][hit]), 0, len(traj) - 1)
+            pts = pose[idx, traj.events["robot"][hit].astype(int)]
+            ax.plot(pts[:, 0], pts[:, 1], "rx", markersize=8, label="collision", zorder=5)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+    return _finish(fig, traj, "world", len(pick_robots(traj.n_robots)), ax, colorbar_axes=ax)
+
+
+def scan_figure(traj: Trajectory, row: int = -1) -> Figure:
+    """One recorded laser scan of every robot (the last by default), as hit points in the world
+    around the robots' poses, over the obstacles."""
+    mode = traj.scenario.robot_mode
+    fig = _new_figure((8.0, 6.5))
+    ax = fig.add_subplot(1, 1, 1)
+    _obstacle_patches(ax, mode.obstacles if mode is not None else ())
+    if traj.scan is None or traj.scan_t is None or len(traj.scan_t) == 0 or mode.laser is None:
+        ax.text(
+            0.5,
+            0.5,
+            "no scans recorded (laser.record_scan_every = 0)",
+            ha="center",
+            transform=ax.transAxes,
+        )
+        return _finish(fig, traj, "laser scan", None, None)
+    laser = mode.laser
+    t = float(traj.scan_t[row])
+    k = int(np.clip(np.searchsorted(traj.t, t), 0, len(traj) - 1))
+    samples = traj.scan.shape[2]
+    rel = (
+        np.zeros(1)
+        if samples == 1
+        else -0.5 * laser.fov + np.arange(samples) * laser.fov / (samples - 1)
+    )
+    colors = _colors(traj.n_robots)
+    for i in pick_robots(traj.n_robots):
+        x, y, th = traj.pose[k, i]
+        mx, my, mth = laser.mount
+        ox, oy = (
+            x + math.cos(th) * mx - math.sin(th) * my,
+            y + math.sin(th) * mx + math.cos(th) * my,
+        )
+        r = traj.scan[row, i].astype(float)
+        hit = r < laser.range_max
+        a = th + mth + rel
+        ax.plot(
+            ox + r[hit] * np.cos(a[hit]),
+            oy + r[hit] * np.sin(a[hit]),
+            ".",
+            markersize=1.5,
+            color=colors[i],
+        )
+        ax.plot(x, y, "o", color=colors[i], label=_robot_label(traj, i))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+    fig = _finish(fig, traj, f"laser scan at t = {t:.1f} s", len(pick_robots(traj.n_robots)), ax)
+    return fig
+
+
 def save_figures(traj: Trajectory, directory: str | Path) -> list[Path]:
     """Writes ``paths.png``, ``repulsion.png``, ``gaps.png`` and ``path_error.png`` into
-    ``directory`` (created if needed); returns their paths."""
+    ``directory`` (created if needed), and for robot runs ``world.png`` and (when scans were
+    recorded) ``scan.png``; returns their paths."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     out = []
-    for name, make in FIGURES.items():
+    figures = dict(FIGURES)
+    if traj.pose is not None:
+        figures["world"] = world_figure
+        if traj.scan is not None:
+            figures["scan"] = scan_figure
+    for name, make in figures.items():
         fig = make(traj)
         try:
             p = d / f"{name}.png"
