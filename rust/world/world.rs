@@ -177,12 +177,21 @@ impl World {
     #[inline]
     fn cast(&self, o: V2, d: V2, max: f64, exclude: Option<usize>) -> Option<(f64, Hit)> {
         let inv = V2::new(1.0 / d.x, 1.0 / d.y);
-        let obstacle = bvh_cast(&self.bvh, o, inv, max, |id, best| self.prims[id].cast_ray(o, d, best))
-            .map(|(id, t)| (t, Hit::Obstacle(self.owner[id])));
+        let obstacle = if self.prims.len() <= LINEAR_MAX {
+            linear_cast(self.prims.len(), max, |id, best| self.prims[id].cast_ray(o, d, best))
+        } else {
+            bvh_cast(&self.bvh, o, inv, max, |id, best| self.prims[id].cast_ray(o, d, best))
+        }
+        .map(|(id, t)| (t, Hit::Obstacle(self.owner[id])));
         let limit = obstacle.map_or(max, |(t, _)| t);
-        let robot = bvh_cast(&self.robot_bvh, o, inv, limit, |id, best| {
+        let robot_leaf = |id: usize, best: f64| {
             (Some(id) != exclude).then(|| self.robot_prims[id].cast_ray(o, d, best)).flatten()
-        })
+        };
+        let robot = if self.robot_prims.len() <= LINEAR_MAX {
+            linear_cast(self.robot_prims.len(), limit, robot_leaf)
+        } else {
+            bvh_cast(&self.robot_bvh, o, inv, limit, robot_leaf)
+        }
         .map(|(id, t)| (t, Hit::Robot(id)));
         match (obstacle, robot) {
             (Some(a), Some(b)) if b.0 < a.0 => Some(b),
@@ -364,11 +373,30 @@ fn build_bvh(prims: &[Primitive]) -> Bvh {
     Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs)
 }
 
+/// Worlds with at most this many pieces are searched piece by piece: cheaper than a best-first
+/// BVH walk, which keeps a heap per ray.
+const LINEAR_MAX: usize = 16;
+
+/// The nearest hit among pieces `0..count`, testing each against the best distance so far.
+fn linear_cast(count: usize, max: f64, leaf: impl Fn(usize, f64) -> Option<f64>) -> Option<(usize, f64)> {
+    let mut best = max;
+    let mut found = None;
+    for id in 0..count {
+        if let Some(t) = leaf(id, best) {
+            if t < best || found.is_none() {
+                best = t;
+                found = Some(id);
+            }
+        }
+    }
+    found.map(|id| (id, best))
+}
+
 /// Best-first ray traversal of `bvh`: the leaf with the smallest `f64` hit distance `<= max`.
 ///
 /// parry's `find_best` orders and prunes by `f32` costs; node entry distances are rounded down
-/// and leaf hits up (the limit strictly above `max`), so pruning never drops a closer hit, while the answer itself is tracked in
-/// `f64` (ties keep the first leaf found). `leaf(id, best)` casts on leaf `id` up to `best`.
+/// and leaf hits up (the limit strictly above `max`), so pruning never drops a closer
+/// hit, while the answer itself is tracked in `f64` (ties keep the first leaf found). `leaf(id, best)` casts on leaf `id` up to `best`.
 #[inline]
 fn bvh_cast(
     bvh: &Bvh,
