@@ -182,3 +182,48 @@ def test_a_cave_floorplan_world_builds_and_runs(reference_dir, tmp_path):
     assert {"world.png", "scan.png"} <= names
     for f in files:
         assert f.read_bytes()[:4] == b"\x89PNG" and f.stat().st_size > 5000
+
+
+def test_simple_world_loads_and_runs(reference_dir, tmp_path):
+    f = tmp_path / "simple.toml"
+    f.write_text(
+        f"""
+name = "simple"
+steps = 4000
+dt = 0.1
+record_every = 20
+[path]
+type = "circle"
+radius = 1.6
+[control]
+speed = 1.0
+[spacing]
+d_opt_deg = 30
+r_deg = 15
+r_top_deg = 5
+[robots]
+w = [0.5, 1.0]
+[world]
+stage = "{reference_dir / "simple.world"}"
+"""
+    )
+    sc = platoon.load_scenario(f)
+    np.testing.assert_array_equal(sc.initial_state[0], [[-6, -6], [-5, -5]])
+    # The 0.5 m block at (4, 4) is an obstacle; the four goal markers are not.
+    (block,) = sc.robot_mode.obstacles
+    pts = np.array(block["points"])
+    np.testing.assert_allclose(pts.min(axis=0), [3.75, 3.75], atol=1e-12)
+    np.testing.assert_allclose(pts.max(axis=0), [4.25, 4.25], atol=1e-12)
+    traj = platoon.simulate(sc)
+    # The reference's weakness, reproduced: robot 0 drives behind robot 1, sees it closer than
+    # 0.5 m, and stops for it again after every wait; robot 1 waits at the barrier for robot 0.
+    names = list(traj.events["names"])
+    assert names.count("obstacle") > 50 and names.count("goal") < 20
+    assert not _on_circle(traj, 1.6, 0.1)
+    # Following the field instead (no stops), both reach the circle, in order.
+    field = platoon.simulate(sc.with_(robot_mode=platoon.RobotMode(
+        controller="field", mode="continuous", obstacles=sc.robot_mode.obstacles,
+        theta=sc.robot_mode.theta,
+    ), control=platoon.Control(speed=0.2)))  # fmt: skip
+    assert _on_circle(field, 1.6, 0.1)
+    assert platoon.metrics.summary(field).order_settled
