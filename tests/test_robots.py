@@ -227,3 +227,16 @@ stage = "{reference_dir / "simple.world"}"
     ), control=platoon.Control(speed=0.2)))  # fmt: skip
     assert _on_circle(field, 1.6, 0.1)
     assert platoon.metrics.summary(field).order_settled
+
+
+def test_robot_model_and_stage_interval(reference_dir):
+    data = platoon.load_scenario("reference-robots-3").to_dict()
+    data["robot"]["model"] = "ackermann"
+    with pytest.raises(ConfigError) as e:
+        platoon.Scenario.from_dict(data)
+    assert e.value.field == "robot.model"
+    data["robot"]["model"] = "unicycle"
+    del data["robot"]["control_period"]
+    data["world"] = {"stage": str(reference_dir / "simulationWorld.world")}
+    sc = platoon.Scenario.from_dict(data)
+    assert sc.robot_mode.control_period == pytest.approx(0.1)  # the world's interval_sim 100 ms

@@ -136,8 +136,13 @@ def parse(tables: Mapping[str, Any], base: Path | None) -> tuple[RobotMode, dict
     from .config import _number, _take
 
     robot = _take(dict(tables.get("robot") or {}), "robot", [
-        "controller", "params", "body", "limits", "control_period", "odometry", "stall", "theta",
+        "model", "controller", "params", "body", "limits", "control_period", "odometry", "stall", "theta",
     ])  # fmt: skip
+    model = robot.pop("model", "unicycle")
+    if model != "unicycle":
+        raise ConfigError(
+            "robot.model", f"unknown model {model!r}; allowed: 'unicycle' (differential drive)"
+        )
     orch = _take(dict(tables.get("orchestration") or {}), "orchestration", ["mode", "feedback"])
     laser_t = tables.get("laser")
     world = _take(dict(tables.get("world") or {}), "world", ["stage", "obstacles"])
@@ -159,6 +164,7 @@ def parse(tables: Mapping[str, Any], base: Path | None) -> tuple[RobotMode, dict
             stage = base / stage
         w = load_world(stage)
         kwargs["stage"] = str(stage)
+        kwargs.setdefault("control_period", w.interval_sim)  # Stage's simulation step
         for o in w.obstacles:
             for poly in o.footprint():
                 obstacles.append({"type": "polygon", "points": np.asarray(poly).tolist()})
