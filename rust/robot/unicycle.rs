@@ -171,25 +171,9 @@ pub struct OdometryNoise {
     pub seed: u64,
 }
 
-/// splitmix64's output function: a strong 64-bit mix.
-#[inline]
-fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// A standard normal deviate keyed by (seed, step, robot, channel) (Box-Muller), so noise does
-/// not depend on the order or thread in which robots are updated.
+/// The odometry's noise stream: a salt keeps it apart from the laser's for the same seed.
 fn gaussian(seed: u64, step: u64, robot: u64, channel: u64) -> f64 {
-    // A salt keeps these streams apart from the laser's for the same seed.
-    let h = splitmix64(splitmix64(splitmix64(splitmix64(seed ^ 0x0D0_3E7A) ^ step) ^ robot) ^ channel);
-    let h2 = splitmix64(h);
-    // u1 in (0, 1] keeps the log finite; u2 in [0, 1).
-    let u1 = ((h >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64);
-    let u2 = (h2 >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
-    (-2.0 * u1.ln()).sqrt() * (TAU * u2).cos()
+    crate::math::gaussian(seed ^ 0x0D0_3E7A, step, robot, channel)
 }
 
 impl OdometryNoise {

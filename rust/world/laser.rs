@@ -93,24 +93,10 @@ impl LaserSpec {
     }
 }
 
-/// splitmix64's output function: a strong 64-bit mix.
+/// The laser's noise stream (see [`crate::math::gaussian`]).
 #[inline]
-fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// A standard normal deviate that is a pure function of its keys (counter-based), so noise does
-/// not depend on which thread scans which robot, or in what order (Box-Muller).
 pub(crate) fn gaussian(seed: u64, step: u64, robot: u64, beam: u64) -> f64 {
-    let h = splitmix64(splitmix64(splitmix64(splitmix64(seed) ^ step) ^ robot) ^ beam);
-    let h2 = splitmix64(h);
-    // u1 in (0, 1] keeps the log finite; u2 in [0, 1).
-    let u1 = ((h >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64);
-    let u2 = (h2 >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    crate::math::gaussian(seed, step, robot, beam)
 }
 
 #[cfg(test)]
