@@ -2,120 +2,176 @@
 
 use crate::CoreError;
 use numpy::{PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::conversion::FromPyObjectOwned;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::collections::HashSet;
 
-/// A Python dict read field by field; `finish` rejects keys nobody asked for.
+/// A dict read key by key under a dotted prefix (`path`, `world.obstacles[2]`); a key set to
+/// None counts as absent; `finish` rejects keys nobody asked for.
 pub struct Fields<'py> {
     dict: Bound<'py, PyDict>,
-    prefix: &'static str,
-    used: HashSet<String>,
+    prefix: String,
+    used: Vec<&'static str>,
+}
+
+fn invalid(field: impl Into<String>, message: impl Into<String>) -> PyErr {
+    CoreError::invalid(field, message).into()
+}
+
+/// Exactly `N` numbers (a list, tuple or 1-D array), naming `field` otherwise.
+pub fn numbers<const N: usize>(v: &Bound<'_, PyAny>, field: &str) -> PyResult<[f64; N]> {
+    let what = || if N == 2 { "[x, y]".to_string() } else { format!("{N} numbers") };
+    let xs: Vec<f64> = v.extract().map_err(|_| invalid(field, format!("must be {}", what())))?;
+    xs.try_into()
+        .map_err(|xs: Vec<f64>| invalid(field, format!("must be {}, got {} numbers", what(), xs.len())))
 }
 
 impl<'py> Fields<'py> {
     /// Wraps `dict`, whose keys are reported as `prefix.key`.
-    pub fn new(dict: Bound<'py, PyDict>, prefix: &'static str) -> Self {
-        Fields { dict, prefix, used: HashSet::new() }
+    pub fn new(dict: Bound<'py, PyDict>, prefix: impl Into<String>) -> Self {
+        Fields { dict, prefix: prefix.into(), used: Vec::new() }
     }
 
-    fn name(&self, key: &str) -> String {
+    /// Wraps `value`, which must be a dict (the error names `prefix`).
+    pub fn from_any(value: &Bound<'py, PyAny>, prefix: String) -> PyResult<Self> {
+        let dict = value.cast::<PyDict>().map_err(|_| invalid(&prefix, "must be a dict"))?.clone();
+        Ok(Fields { dict, prefix, used: Vec::new() })
+    }
+
+    /// `prefix.key`.
+    pub fn name(&self, key: &str) -> String {
         format!("{}.{key}", self.prefix)
     }
 
-    fn get(&mut self, key: &str) -> PyResult<Option<Bound<'py, PyAny>>> {
-        self.used.insert(key.to_string());
-        self.dict.get_item(key)
+    fn get(&mut self, key: &'static str) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.used.push(key);
+        Ok(self.dict.get_item(key)?.filter(|v| !v.is_none()))
     }
 
-    /// A required or defaulted number.
-    pub fn f64(&mut self, key: &str, default: Option<f64>) -> PyResult<f64> {
-        match self.get(key)? {
-            Some(v) => v.extract::<f64>().map_err(|_| self.type_error(key, "a number")),
-            None => default.ok_or_else(|| CoreError::invalid(self.name(key), "is required").into()),
+    /// A key that must be there.
+    pub fn required(&mut self, key: &'static str) -> PyResult<Bound<'py, PyAny>> {
+        self.get(key)?.ok_or_else(|| invalid(self.name(key), "is required"))
+    }
+
+    /// A required (`default` None) or defaulted number.
+    pub fn f64(&mut self, key: &'static str, default: Option<f64>) -> PyResult<f64> {
+        match (self.get(key)?, default) {
+            (Some(v), _) => v.extract::<f64>().map_err(|_| invalid(self.name(key), "must be a number")),
+            (None, Some(d)) => Ok(d),
+            (None, None) => Err(invalid(self.name(key), "is required")),
         }
     }
 
     /// An optional number.
-    pub fn opt_f64(&mut self, key: &str) -> PyResult<Option<f64>> {
+    pub fn opt_f64(&mut self, key: &'static str) -> PyResult<Option<f64>> {
         match self.get(key)? {
-            Some(v) if v.is_none() => Ok(None),
-            Some(v) => v.extract::<f64>().map(Some).map_err(|_| self.type_error(key, "a number")),
+            Some(v) => v.extract::<f64>().map(Some).map_err(|_| invalid(self.name(key), "must be a number")),
             None => Ok(None),
         }
     }
 
-    /// A list of numbers, or `default`.
-    pub fn vec(&mut self, key: &str, default: Option<Vec<f64>>) -> PyResult<Vec<f64>> {
+    /// An integer of type `T` (`what` says which, for the error), or `default`.
+    pub fn int<T: FromPyObjectOwned<'py>>(
+        &mut self,
+        key: &'static str,
+        default: T,
+        what: &str,
+    ) -> PyResult<T> {
         match self.get(key)? {
-            Some(v) => v.extract::<Vec<f64>>().map_err(|_| self.type_error(key, "a list of numbers")),
-            None => default.ok_or_else(|| CoreError::invalid(self.name(key), "is required").into()),
+            Some(v) => v.extract::<T>().map_err(|_| invalid(self.name(key), format!("must be {what}"))),
+            None => Ok(default),
         }
     }
 
-    /// A fixed-length list of numbers, or `default`.
-    pub fn array<const N: usize>(&mut self, key: &str, default: Option<[f64; N]>) -> PyResult<[f64; N]> {
-        let v = self.vec(key, default.map(|d| d.to_vec()))?;
-        v.try_into().map_err(|v: Vec<f64>| {
-            CoreError::invalid(self.name(key), format!("needs {N} numbers, got {}", v.len())).into()
-        })
+    /// A boolean, or `default`.
+    pub fn bool(&mut self, key: &'static str, default: bool) -> PyResult<bool> {
+        match self.get(key)? {
+            Some(v) => v.extract::<bool>().map_err(|_| invalid(self.name(key), "must be true or false")),
+            None => Ok(default),
+        }
+    }
+
+    /// A list of numbers of any length, or `default`.
+    pub fn vec(&mut self, key: &'static str, default: Option<Vec<f64>>) -> PyResult<Vec<f64>> {
+        match (self.get(key)?, default) {
+            (Some(v), _) => {
+                v.extract::<Vec<f64>>().map_err(|_| invalid(self.name(key), "must be a list of numbers"))
+            }
+            (None, Some(d)) => Ok(d),
+            (None, None) => Err(invalid(self.name(key), "is required")),
+        }
+    }
+
+    /// Exactly `N` numbers, or `default`.
+    pub fn point<const N: usize>(
+        &mut self,
+        key: &'static str,
+        default: Option<[f64; N]>,
+    ) -> PyResult<[f64; N]> {
+        match (self.get(key)?, default) {
+            (Some(v), _) => numbers(&v, &self.name(key)),
+            (None, Some(d)) => Ok(d),
+            (None, None) => Err(invalid(self.name(key), "is required")),
+        }
+    }
+
+    /// A list of [x, y] points.
+    pub fn points(&mut self, key: &'static str) -> PyResult<Vec<[f64; 2]>> {
+        let field = self.name(key);
+        let v = self.required(key)?;
+        let items: Vec<Bound<'py, PyAny>> =
+            v.extract().map_err(|_| invalid(&field, "must be a list of [x, y] points"))?;
+        items.iter().enumerate().map(|(i, p)| numbers(p, &format!("{field}[{i}]"))).collect()
     }
 
     /// An optional string.
-    pub fn opt_str(&mut self, key: &str) -> PyResult<Option<String>> {
+    pub fn opt_str(&mut self, key: &'static str) -> PyResult<Option<String>> {
         match self.get(key)? {
-            Some(v) if v.is_none() => Ok(None),
-            Some(v) => v.extract::<String>().map(Some).map_err(|_| self.type_error(key, "a string")),
+            Some(v) => {
+                v.extract::<String>().map(Some).map_err(|_| invalid(self.name(key), "must be a string"))
+            }
             None => Ok(None),
         }
     }
 
     /// A required string.
-    pub fn string(&mut self, key: &str) -> PyResult<String> {
-        self.opt_str(key)?.ok_or_else(|| CoreError::invalid(self.name(key), "is required").into())
+    pub fn string(&mut self, key: &'static str) -> PyResult<String> {
+        self.opt_str(key)?.ok_or_else(|| invalid(self.name(key), "is required"))
     }
 
-    /// A mapping of names to numbers (empty if absent).
-    pub fn constants(&mut self, key: &str) -> PyResult<Vec<(String, f64)>> {
-        match self.get(key)? {
-            Some(v) if v.is_none() => Ok(vec![]),
-            Some(v) => {
-                let d =
-                    v.cast_into::<PyDict>().map_err(|_| self.type_error(key, "a table of name = number"))?;
-                let mut out = Vec::with_capacity(d.len());
-                for (k, val) in d.iter() {
-                    let name: String =
-                        k.extract().map_err(|_| self.type_error(key, "a table of name = number"))?;
-                    let value: f64 =
-                        val.extract().map_err(|_| self.type_error(key, "a table of name = number"))?;
-                    out.push((name, value));
-                }
-                out.sort_by(|a, b| a.0.cmp(&b.0));
-                Ok(out)
-            }
-            None => Ok(vec![]),
+    /// The required `type` key, one of `allowed`.
+    pub fn kind(&mut self, allowed: &[&str]) -> PyResult<String> {
+        let field = self.name("type");
+        let kind: String =
+            self.required("type")?.extract().map_err(|_| invalid(&field, "must be a string"))?;
+        if !allowed.contains(&kind.as_str()) {
+            return Err(invalid(field, format!("unknown type '{kind}'; allowed: {}", allowed.join(", "))));
         }
+        Ok(kind)
     }
 
-    fn type_error(&self, key: &str, what: &str) -> PyErr {
-        CoreError::invalid(self.name(key), format!("must be {what}")).into()
+    /// A mapping of names to numbers (empty if absent), sorted by name.
+    pub fn constants(&mut self, key: &'static str) -> PyResult<Vec<(String, f64)>> {
+        let Some(v) = self.get(key)? else { return Ok(vec![]) };
+        let bad = || invalid(self.name(key), "must be a table of name = number");
+        let d = v.cast_into::<PyDict>().map_err(|_| bad())?;
+        let mut out = Vec::with_capacity(d.len());
+        for (k, val) in d.iter() {
+            out.push((k.extract::<String>().map_err(|_| bad())?, val.extract::<f64>().map_err(|_| bad())?));
+        }
+        out.sort_by(|a, b| a.0.cmp(&b.0));
+        Ok(out)
     }
 
     /// Fails on any key that was never read.
     pub fn finish(self) -> PyResult<()> {
         for k in self.dict.keys() {
-            let k: String = k.extract()?;
-            if !self.used.contains(&k) {
-                let mut allowed: Vec<&String> = self.used.iter().collect();
-                allowed.sort();
-                return Err(CoreError::invalid(
-                    self.name(&k),
-                    format!(
-                        "unknown key; allowed: {}",
-                        allowed.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
-                    ),
-                )
-                .into());
+            let k: String = k.str()?.extract()?;
+            if !self.used.contains(&k.as_str()) {
+                let mut allowed = self.used.clone();
+                allowed.sort_unstable();
+                allowed.dedup();
+                return Err(invalid(self.name(&k), format!("unknown key; allowed: {}", allowed.join(", "))));
             }
         }
         Ok(())

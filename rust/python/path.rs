@@ -18,20 +18,20 @@ fn spec_from_dict(d: Bound<'_, PyDict>) -> PyResult<PathSpec> {
     let mut f = Fields::new(d, "path");
     let kind = f.string("type")?;
     let spec = match kind.as_str() {
-        "circle" => PathSpec::Circle { center: f.array("center", Some([0.0; 2]))?, radius: f.f64("radius", None)? },
+        "circle" => PathSpec::Circle { center: f.point("center", Some([0.0; 2]))?, radius: f.f64("radius", None)? },
         "ellipse" => PathSpec::Ellipse {
-            center: f.array("center", Some([0.0; 2]))?,
+            center: f.point("center", Some([0.0; 2]))?,
             a: f.f64("a", None)?,
             b: f.f64("b", None)?,
             rotation: f.f64("rotation", Some(0.0))?,
         },
         "lissajous" => PathSpec::Lissajous {
-            center: f.array("center", Some([0.0; 2]))?,
+            center: f.point("center", Some([0.0; 2]))?,
             a: f.f64("a", None)?,
             b: f.f64("b", None)?,
         },
         "lissajous_curve" => PathSpec::LissajousCurve {
-            center: f.array("center", Some([0.0; 2]))?,
+            center: f.point("center", Some([0.0; 2]))?,
             ax: f.f64("A", None)?,
             ay: f.f64("B", None)?,
             p: f.f64("p", None)?,
@@ -40,15 +40,15 @@ fn spec_from_dict(d: Bound<'_, PyDict>) -> PyResult<PathSpec> {
         },
         "line" => PathSpec::Line { point: f.vec("point", None)?, direction: f.vec("direction", None)? },
         "helix" => PathSpec::Helix {
-            center: f.array("center", Some([0.0; 3]))?,
+            center: f.point("center", Some([0.0; 3]))?,
             radius: f.f64("radius", None)?,
             pitch: f.f64("pitch", None)?,
         },
         "lissajous3d" => PathSpec::Lissajous3d {
-            center: f.array("center", Some([0.0; 3]))?,
-            amplitude: f.array("amplitude", None)?,
-            frequency: f.array("frequency", None)?,
-            phase: f.array("phase", Some([0.0; 3]))?,
+            center: f.point("center", Some([0.0; 3]))?,
+            amplitude: f.point("amplitude", None)?,
+            frequency: f.point("frequency", None)?,
+            phase: f.point("phase", Some([0.0; 3]))?,
         },
         "expression" => {
             let mut coords = vec![f.string("x")?, f.string("y")?];

@@ -1,13 +1,12 @@
 //! `platoon._core.World`: obstacles, robot bodies and one laser model, with parallel scans, ray
 //! casts and contact queries (the heavy calls release the GIL).
 
-use super::convert::array_vec;
+use super::convert::{array_vec, Fields};
 use crate::world::{
     bitmap_obstacles, thread_pool, BitmapFit, BitmapPlacement, Body, Hit, LaserSpec, Obstacle, World,
 };
 use crate::CoreError;
 use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::conversion::FromPyObjectOwned;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use rayon::ThreadPool;
@@ -25,104 +24,8 @@ fn invalid(field: impl Into<String>, message: impl Into<String>) -> PyErr {
     CoreError::invalid(field, message).into()
 }
 
-/// A dict read key by key under a dotted prefix (`world.obstacles[2]`); `finish` rejects keys
-/// nobody asked for.
-struct Dict<'py> {
-    dict: Bound<'py, PyDict>,
-    prefix: String,
-    used: Vec<&'static str>,
-}
-
-impl<'py> Dict<'py> {
-    fn new(value: &Bound<'py, PyAny>, prefix: String) -> PyResult<Self> {
-        let dict = value.cast::<PyDict>().map_err(|_| invalid(&prefix, "must be a dict"))?.clone();
-        Ok(Dict { dict, prefix, used: Vec::new() })
-    }
-
-    fn name(&self, key: &str) -> String {
-        format!("{}.{key}", self.prefix)
-    }
-
-    fn get(&mut self, key: &'static str) -> PyResult<Option<Bound<'py, PyAny>>> {
-        self.used.push(key);
-        Ok(self.dict.get_item(key)?.filter(|v| !v.is_none()))
-    }
-
-    fn required(&mut self, key: &'static str) -> PyResult<Bound<'py, PyAny>> {
-        self.get(key)?.ok_or_else(|| invalid(self.name(key), "is required"))
-    }
-
-    fn f64(&mut self, key: &'static str, default: Option<f64>) -> PyResult<f64> {
-        match (self.get(key)?, default) {
-            (Some(v), _) => v.extract::<f64>().map_err(|_| invalid(self.name(key), "must be a number")),
-            (None, Some(d)) => Ok(d),
-            (None, None) => Err(invalid(self.name(key), "is required")),
-        }
-    }
-
-    fn int<T: FromPyObjectOwned<'py>>(&mut self, key: &'static str, default: T, what: &str) -> PyResult<T> {
-        match self.get(key)? {
-            Some(v) => v.extract::<T>().map_err(|_| invalid(self.name(key), format!("must be {what}"))),
-            None => Ok(default),
-        }
-    }
-
-    fn bool(&mut self, key: &'static str, default: bool) -> PyResult<bool> {
-        match self.get(key)? {
-            Some(v) => v.extract::<bool>().map_err(|_| invalid(self.name(key), "must be true or false")),
-            None => Ok(default),
-        }
-    }
-
-    fn point<const N: usize>(&mut self, key: &'static str, default: Option<[f64; N]>) -> PyResult<[f64; N]> {
-        match (self.get(key)?, default) {
-            (Some(v), _) => numbers(&v, &self.name(key)),
-            (None, Some(d)) => Ok(d),
-            (None, None) => Err(invalid(self.name(key), "is required")),
-        }
-    }
-
-    fn points(&mut self, key: &'static str) -> PyResult<Vec<[f64; 2]>> {
-        let field = self.name(key);
-        let v = self.required(key)?;
-        let items: Vec<Bound<'py, PyAny>> =
-            v.extract().map_err(|_| invalid(&field, "must be a list of [x, y] points"))?;
-        items.iter().enumerate().map(|(i, p)| numbers(p, &format!("{field}[{i}]"))).collect()
-    }
-
-    fn kind(&mut self, allowed: &[&str]) -> PyResult<String> {
-        let field = self.name("type");
-        let v = self.required("type")?;
-        let kind: String = v.extract().map_err(|_| invalid(&field, "must be a string"))?;
-        if !allowed.contains(&kind.as_str()) {
-            return Err(invalid(field, format!("unknown type '{kind}'; allowed: {}", allowed.join(", "))));
-        }
-        Ok(kind)
-    }
-
-    fn finish(self) -> PyResult<()> {
-        for k in self.dict.keys() {
-            let k: String = k.str()?.extract()?;
-            if !self.used.contains(&k.as_str()) {
-                let mut allowed = self.used.clone();
-                allowed.sort_unstable();
-                return Err(invalid(self.name(&k), format!("unknown key; allowed: {}", allowed.join(", "))));
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Exactly `N` numbers (a list, tuple or 1-D array), naming `field` otherwise.
-fn numbers<const N: usize>(v: &Bound<'_, PyAny>, field: &str) -> PyResult<[f64; N]> {
-    let what = || if N == 2 { "[x, y]".to_string() } else { format!("{N} numbers") };
-    let xs: Vec<f64> = v.extract().map_err(|_| invalid(field, format!("must be {}", what())))?;
-    xs.try_into()
-        .map_err(|xs: Vec<f64>| invalid(field, format!("must be {}, got {} numbers", what(), xs.len())))
-}
-
 pub(crate) fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<Obstacle> {
-    let mut d = Dict::new(value, format!("world.obstacles[{i}]"))?;
+    let mut d = Fields::from_any(value, format!("world.obstacles[{i}]"))?;
     let o = match d.kind(&["box", "disc", "convex", "polygon", "polyline"])?.as_str() {
         "box" => Obstacle::Box {
             center: d.point("center", None)?,
@@ -139,7 +42,7 @@ pub(crate) fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<Obstacle>
 }
 
 pub(crate) fn body(value: &Bound<'_, PyAny>, prefix: String) -> PyResult<Body> {
-    let mut d = Dict::new(value, prefix)?;
+    let mut d = Fields::from_any(value, prefix)?;
     let b = match d.kind(&["box", "disc"])?.as_str() {
         "box" => Body::Box { half_extents: d.point("half_extents", None)? },
         _ => Body::Disc { radius: d.f64("radius", None)? },
@@ -153,7 +56,7 @@ pub(crate) fn laser(value: Option<&Bound<'_, PyAny>>) -> PyResult<LaserSpec> {
     let Some(value) = value.filter(|v| !v.is_none()) else {
         return Ok(dflt);
     };
-    let mut d = Dict::new(value, "laser".to_string())?;
+    let mut d = Fields::from_any(value, "laser".to_string())?;
     let spec = LaserSpec {
         mount: d.point("mount", Some(dflt.mount))?,
         fov: d.f64("fov", Some(dflt.fov))?,
