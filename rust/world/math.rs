@@ -25,7 +25,8 @@ pub(crate) fn cross(a: V2, b: V2) -> f64 {
 /// Unit vector at angle `a`.
 #[inline]
 pub(crate) fn unit(a: f64) -> V2 {
-    let (s, c) = a.sin_cos();
+    // The single-reduction sin_cos: every beam of every scan goes through here.
+    let (s, c) = crate::math::sin_cos(a);
     V2::new(c, s)
 }
 
