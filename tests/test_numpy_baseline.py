@@ -3,16 +3,12 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import platoon
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
-from numpy_dgvf import NumpyPlatoon, circle, figure_eight
+from platoon.bench.numpy_dgvf import NumpyPlatoon, circle, figure_eight
 
 
 # The 300-robot case is deliberately stiff (D = 1 with 1.2-degree gaps: the spacing warning

@@ -3,18 +3,15 @@
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from platoon import ConfigError, _core
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
-from bench_laser import BODY, CAVE, LASER, RADIUS, box, room_scene
-from numpy_raycast import beams, boxes_from_dicts, nearest_hits, readings
-from numpy_raycast import scan as numpy_scan
+from platoon.bench.laser import BODY, CAVE, LASER, RADIUS, box, room_scene
+from platoon.bench.numpy_raycast import beams, boxes_from_dicts, nearest_hits, readings
+from platoon.bench.numpy_raycast import scan as numpy_scan
 
 DISC = {"type": "disc", "radius": 0.2}
 

@@ -111,6 +111,19 @@ def _show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    import subprocess
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # idle OpenBLAS threads spin otherwise
+    which = ["step", "laser"] if args.which == "all" else [args.which]
+    for name in which:
+        code = f"import sys; sys.argv = {['platoon bench', *(['--quick'] if args.quick and name == 'step' else [])]!r}; from platoon.bench.{name} import main; main()"
+        status = subprocess.run([sys.executable, "-c", code], env=env, check=False).returncode
+        if status:
+            return status
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     """The argument parser of the ``platoon`` command."""
     p = argparse.ArgumentParser(prog="platoon", description=__doc__)
@@ -140,6 +153,10 @@ def parser() -> argparse.ArgumentParser:
     run.set_defaults(func=_run)
     sc = sub.add_parser("scenarios", help="list the built-in scenarios")
     sc.set_defaults(func=_scenarios)
+    bench = sub.add_parser("bench", help="time the core beside NumPy (see BENCHMARKS.md)")
+    bench.add_argument("which", nargs="?", default="all", choices=["all", "step", "laser"])
+    bench.add_argument("--quick", action="store_true", help="smaller sizes")
+    bench.set_defaults(func=_bench)
     show = sub.add_parser("show", help="print the summary of a saved run")
     show.add_argument("dir", help="a directory written by `platoon run`")
     show.set_defaults(func=_show)

@@ -1,0 +1,121 @@
+"""Robot-steps per second of platoon's core beside the NumPy baseline, in one process.
+
+Run: python benches/bench_step.py [--quick]. Prints a table; BENCHMARKS.md records the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import time
+
+import numpy as np
+
+import platoon
+
+from .numpy_dgvf import NumpyPlatoon, circle, figure_eight
+
+
+def scenario(n: int, kind: str, steps: int) -> platoon.Scenario:
+    """N robots spread evenly with gaps near d_opt, on a circle or the figure eight; D scales
+    with d_opt so the gaps' dynamics stay stable (see the spacing warning)."""
+    gap = 2 * math.pi / n
+    path = platoon.Circle(radius=2.0) if kind == "circle" else platoon.Lissajous(a=2.0, b=0.5)
+    return platoon.Scenario(
+        name=f"bench-{kind}-{n}",
+        path=path,
+        control=platoon.Control(k=1.5, speed=1.0, kw=0.8, D=min(1.0, 0.9 * gap)),
+        spacing=platoon.Spacing(d_opt=0.9 * gap, r=0.5 * gap, r_top=0.1 * gap),
+        robots=platoon.Robots(count=n, layout="on_path", spread="even"),
+        steps=steps,
+        dt=0.05,
+        record_every=steps,
+    )
+
+
+def best(fn, repeat: int) -> float:
+    """Best wall time of `repeat` calls."""
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def bench(n: int, kind: str, steps: int, repeat: int) -> tuple[float, float, float]:
+    """(core serial, core 2 threads, numpy) robot-steps per second for one size."""
+    sc = scenario(n, kind, steps)
+    x0, w0 = sc.initial_state
+    platoon.simulate(sc, threads=1, progress=False)  # warm up
+    t1 = best(lambda: platoon.simulate(sc, progress=False, threads=1), repeat)
+    t2 = best(lambda: platoon.simulate(sc, progress=False, threads=2), repeat)
+    s = sc.spacing
+    ref = NumpyPlatoon(
+        path=circle(2.0) if kind == "circle" else figure_eight(2.0, 0.5),
+        k=1.5, speed=1.0, kw=0.8, D=sc.control.D, C=sc.coordination_gain,
+        r=s.r, r_top=s.r_top, R=s.R, dt=0.05,
+    )  # fmt: skip
+    np_steps = max(1, min(steps, 2_000_000 // (n * 40) + 1))
+    t_np = best(lambda: ref.run(x0.copy(), w0.copy(), 0.0, np_steps), repeat)
+    return n * steps / t1, n * steps / t2, n * np_steps / t_np
+
+
+def main() -> None:
+    """Prints the table."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
+    args = ap.parse_args()
+    sizes = [3, 100, 10_000] if args.quick else [3, 100, 10_000, 100_000, 1_000_000]
+    print(
+        f"platoon {platoon.__version__}, numpy {np.__version__}, {platform.processor() or platform.machine()}"
+    )
+    print("robot-steps per second; ratios: serial core / NumPy, and 2 threads / serial")
+    head = ("path", "N", "core 1 thread", "core 2 threads", "NumPy", "vs NumPy", "2t/1t")
+    print("{:10s} {:>8s} {:>14s} {:>15s} {:>10s} {:>9s} {:>6s}".format(*head))
+    for kind in ("circle", "lissajous"):
+        for n in sizes:
+            steps = max(10, min(20_000, 2_000_000 // n))
+            one, two, ref = bench(n, kind, steps, 3 if n < 100_000 else 2)
+            print(
+                f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}"
+            )
+    sc = platoon.load_scenario("reference-circle-3")
+    platoon.simulate(sc)
+    t = best(lambda: platoon.simulate(sc, progress=False), 50)
+    x0, w0 = sc.initial_state
+    s = sc.spacing
+    ref = NumpyPlatoon(
+        path=circle(1.8), k=3.0, speed=-1.0, kw=1.0, D=1.0, C=sc.coordination_gain,
+        r=s.r, r_top=s.r_top, R=s.R, dt=0.1,
+    )  # fmt: skip
+    t_np = best(lambda: ref.run(x0.copy(), w0.copy(), 0.0, 999), 3)
+    print(
+        f"reference-circle-3 rollout (3 robots x 999 steps, all rows recorded): "
+        f"core {t * 1e6:.0f} us through platoon.simulate, numpy {t_np * 1e3:.1f} ms, "
+        f"ratio {t_np / t:.0f}"
+    )
+    bench_batch(1_000 if args.quick else 10_000)
+
+
+def bench_batch(rollouts: int) -> None:
+    """Throughput of a sweep: `rollouts` x (3 robots x 1000 steps), summaries only."""
+    base = platoon.load_scenario("reference-circle-3").with_(steps=1000)
+    kw = np.random.default_rng(0).uniform(0.5, 1.0, rollouts)
+    for threads in (1, None):
+        t = best(
+            lambda threads=threads: platoon.simulate_batch(
+                base, vary={"control.kw": kw}, record="summary", threads=threads, progress=False
+            ),
+            2,
+        )
+        label = "1 thread" if threads == 1 else "all cores"
+        print(
+            f"batch: {rollouts} rollouts x 3 robots x 1000 steps, summary only, {label}: "
+            f"{t:.2f} s ({rollouts * 3000 / t:.3e} robot-steps/s)"
+        )
+
+
+if __name__ == "__main__":
+    main()
