@@ -581,4 +581,21 @@ mod tests {
             }
         }
     }
+
+    /// Timing aid for profiling (`cargo test --release small_rollout_timing -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn small_rollout_timing() {
+        let s =
+            spec(circle(1.8), vec![-4.0, -4.0, -3.5, 4.0, 2.0, 3.75], vec![0.5, 1.0, 1.5], Integrator::Euler);
+        let start = std::time::Instant::now();
+        let reps = 20_000;
+        for _ in 0..reps {
+            let mut sim = s.build().unwrap();
+            let mut frames = sim.frames(2);
+            sim.advance(1000, 1000, &mut frames).unwrap();
+        }
+        let per = start.elapsed().as_secs_f64() / reps as f64;
+        println!("3 robots x 1000 steps: {:.1} us", per * 1e6);
+    }
 }
