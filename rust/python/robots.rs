@@ -123,7 +123,7 @@ impl PyRobotSimulation {
         let poses = flat.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
         let obstacles =
             obstacles.iter().enumerate().map(|(i, o)| obstacle(&o, i)).collect::<PyResult<Vec<_>>>()?;
-        let body = body_of(&body)?;
+        let body = self::body(&body, "robot.body".to_string())?;
         let laser = match laser.filter(|l| !l.is_none()) {
             Some(l) => Some(self::laser(Some(&l))?),
             None => None,
@@ -166,7 +166,7 @@ impl PyRobotSimulation {
             obstacles,
             bodies: vec![body],
             laser,
-            controller: controller_of(controller, controller_params)?,
+            controller: self::controller(controller, controller_params)?,
             limits: self::limits(limits, Limits::default(), "robot.limits")?,
             control_period,
             mode,
@@ -245,12 +245,4 @@ impl PyRobotSimulation {
             e.iter().map(|e| e.2 as u8).collect::<Vec<_>>().into_pyarray(py).into_any(),
         )
     }
-}
-
-fn body_of(value: &Bound<'_, PyAny>) -> PyResult<crate::world::Body> {
-    body(value, "robot.body".to_string())
-}
-
-fn controller_of(name: &str, params: Option<Bound<'_, PyDict>>) -> PyResult<ControllerSpec> {
-    controller(name, params)
 }
