@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -240,3 +241,18 @@ def test_robot_model_and_stage_interval(reference_dir):
     data["world"] = {"stage": str(reference_dir / "simulationWorld.world")}
     sc = platoon.Scenario.from_dict(data)
     assert sc.robot_mode.control_period == pytest.approx(0.1)  # the world's interval_sim 100 ms
+
+
+def test_odometry_drift_is_seeded():
+    base = platoon.load_scenario("reference-robots-3").with_(steps=600, record_every=1)
+    noisy = dataclasses.replace(
+        base.robot_mode, odometry={"std_v": 0.05, "std_omega": 0.05, "seed": 3}
+    )
+    a = platoon.simulate(base.with_(robot_mode=noisy))
+    b = platoon.simulate(base.with_(robot_mode=noisy))
+    clean = platoon.simulate(base)
+    np.testing.assert_array_equal(a.pose, b.pose)  # same seed, same drift
+    drift = np.abs(a.pose[:, :, :2] - clean.pose[:, :, :2]).max()
+    assert 1e-3 < drift < 1.0  # the controllers steer on a drifting estimate
+    other = dataclasses.replace(noisy, odometry={"std_v": 0.05, "std_omega": 0.05, "seed": 4})
+    assert not np.array_equal(platoon.simulate(base.with_(robot_mode=other)).pose, a.pose)
