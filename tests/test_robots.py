@@ -256,3 +256,18 @@ def test_odometry_drift_is_seeded():
     assert 1e-3 < drift < 1.0  # the controllers steer on a drifting estimate
     other = dataclasses.replace(noisy, odometry={"std_v": 0.05, "std_omega": 0.05, "seed": 4})
     assert not np.array_equal(platoon.simulate(base.with_(robot_mode=other)).pose, a.pose)
+
+
+def test_robot_runs_through_the_cli_and_are_not_streamed(tmp_path):
+    from platoon.cli import main
+
+    assert (
+        main(["run", "reference-robots-3", "--steps", "200", "--out", str(tmp_path), "--stream"])
+        == 0
+    )
+    traj = platoon.load_trajectory(tmp_path)
+    assert traj.pose.shape == (21, 3, 3)
+    assert (tmp_path / "world.png").is_file()
+    with pytest.raises(ConfigError) as e:
+        platoon.simulate(platoon.load_scenario("reference-robots-3"), stream_to=tmp_path / "s")
+    assert e.value.field == "stream_to"

@@ -63,7 +63,9 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("platoon-out") / scenario.name
     rows = math.ceil(scenario.steps / scenario.record_every) + 1
     est = rows * (scenario.n_robots * (2 * scenario.dim + 2) + 2) * 8
-    streamed = args.stream or est > min(STREAM_BYTES, 0.4 * _available_memory())
+    streamed = scenario.robot_mode is None and (
+        args.stream or est > min(STREAM_BYTES, 0.4 * _available_memory())
+    )
     print(
         f"platoon: {scenario.name}: {scenario.n_robots} robots, {scenario.steps} steps of "
         f"{scenario.dt:g} s ({scenario.integrator}); writing {est / 1e6:.1f} MB of arrays to "

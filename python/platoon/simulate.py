@@ -164,6 +164,10 @@ def simulate(
         scenario = scenario.with_(**changes)
     check_scenario(scenario)
     if scenario.robot_mode is not None:
+        if stream_to is not None:
+            raise ConfigError(
+                "stream_to", "robot runs are kept in memory; streaming them is not supported yet"
+            )
         return _simulate_robots(scenario, progress=progress, threads=threads)
     if threads is not None and (
         isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
