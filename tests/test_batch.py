@@ -156,3 +156,9 @@ def test_ctrl_c_returns_every_row_computed(monkeypatch):
     ref = platoon.simulate_batch(base.with_(steps=steps), vary=vary, record=("w",))
     np.testing.assert_array_equal(res.w, ref.w)
     np.testing.assert_array_equal(res.t, ref.t)
+
+
+def test_robot_scenarios_are_refused():
+    with pytest.raises(ConfigError) as e:
+        platoon.simulate_batch(platoon.load_scenario("reference-robots-3"))
+    assert e.value.field == "scenarios[0]"

@@ -172,6 +172,10 @@ def simulate_batch(
             scs = [s.with_(**changes) for s in scs]
     first = scs[0]
     for i, s in enumerate(scs):
+        if s.robot_mode is not None:
+            raise ConfigError(
+                f"scenarios[{i}]", "batches run point robots; run robot scenarios with simulate"
+            )
         for attr in ("n_robots", "dim", "steps", "dt", "record_every"):
             if getattr(s, attr) != getattr(first, attr):
                 raise ConfigError(
