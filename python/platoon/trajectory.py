@@ -20,7 +20,7 @@ ROBOT_ARRAYS = ("pose", "goal", "cmd", "scan", "scan_t")
 FRAMES = "frames"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Trajectory:
     """Recorded states of a run; row 0 is the initial state, the last row the final one.
 
@@ -66,6 +66,14 @@ class Trajectory:
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
+
+    def __repr__(self) -> str:
+        kind = "robot run" if self.pose is not None else "point robots"
+        state = "" if self.complete else ", interrupted"
+        return (
+            f"Trajectory({self.scenario.name!r}: {len(self)} rows, {self.n_robots} robots in "
+            f"{self.dim}-D, t = {self.t[0]:g}..{self.t[-1]:g} s, {kind}{state})"
+        )
 
     def save(self, directory: str | Path) -> Path:
         """Writes ``trajectory.npz`` (the arrays, same names) and ``scenario.toml`` (resolved:
