@@ -36,7 +36,7 @@ SUMMARY_FIELDS = (
 )  # fmt: skip
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class BatchResult:
     """B rollouts: ``arrays`` holds each recorded array stacked (B, S, ...) (``w_star`` (B, S));
     ``t`` (S,) is shared; ``summary`` holds per-rollout figures (B,) when asked for (see
@@ -54,6 +54,14 @@ class BatchResult:
 
     def __len__(self) -> int:
         return len(self.scenarios)
+
+    def __repr__(self) -> str:
+        what = ", ".join(self.arrays) or "summary only"
+        state = "" if self.complete else ", interrupted"
+        return (
+            f"BatchResult({len(self)} rollouts x {len(self.t)} rows of "
+            f"{self.final_w.shape[1]} robots: {what}{state})"
+        )
 
     def __getattr__(self, name: str) -> np.ndarray:
         arrays = self.__dict__.get("arrays", {})
