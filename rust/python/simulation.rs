@@ -14,7 +14,6 @@ use pyo3::types::PyDict;
 #[pyclass(name = "Simulation", module = "platoon._core")]
 pub struct PySimulation {
     sim: AnyPointSim,
-    period: Option<f64>,
     spec: PointSimSpec,
 }
 
@@ -43,7 +42,7 @@ impl PySimulation {
 
     /// The path's period (closed paths).
     pub(crate) fn period(&self) -> Option<f64> {
-        self.period
+        self.spec.path.period()
     }
 }
 
@@ -98,7 +97,7 @@ impl PySimulation {
             alpha_max,
             threads,
         };
-        Ok(PySimulation { sim: spec.build()?, period: path.path.period(), spec })
+        Ok(PySimulation { sim: spec.build()?, spec })
     }
 
     /// Robots in the platoon.
