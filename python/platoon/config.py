@@ -12,7 +12,7 @@ import json
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -686,7 +686,7 @@ def _init(cls: type, prefix: str, kwargs: dict[str, Any]) -> Any:
         required = [
             f.name
             for f in fields(cls)
-            if f.name not in kwargs and f.default is f.default_factory  # both MISSING
+            if f.name not in kwargs and f.default is MISSING and f.default_factory is MISSING
         ]
         if required:
             raise ConfigError(f"{prefix}.{required[0]}", "is required") from None
