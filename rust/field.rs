@@ -2,7 +2,7 @@
 
 use crate::math::{wrapped_diff, Real, Vector};
 use crate::neighbors::Neighborhood;
-use crate::path::Path;
+use crate::path::{Builtin, Dispatch, Path, PathVisitor};
 use crate::repulsion::Repulsion;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -66,7 +66,12 @@ impl<const D: usize> Field<D> {
     pub fn period(&self) -> Option<Real> {
         self.path.period()
     }
+}
 
+impl<const D: usize> Field<D>
+where
+    Builtin: Dispatch<D>,
+{
     /// Evaluates, for every robot i, from the states of all robots:
     /// u_j = s f_j'(w_i) - k_j phi_j and
     /// u_w = s + sum_j k_j phi_j f_j'(w_i) - C Kw wrap(w_i - w*) + Kw D mu_i.
@@ -81,6 +86,36 @@ impl<const D: usize> Field<D> {
         out: &mut Velocities<D>,
         parallel: bool,
     ) {
+        struct Visit<'a, const D: usize> {
+            field: &'a Field<D>,
+            x: &'a [Vector<D>],
+            w: &'a [Real],
+            w_star: Real,
+            out: &'a mut Velocities<D>,
+            parallel: bool,
+        }
+        impl<const D: usize> PathVisitor<D> for Visit<'_, D> {
+            type Output = ();
+            fn visit<P: Path<D> + ?Sized>(self, path: &P) {
+                self.field.velocities_with(path, self.x, self.w, self.w_star, self.out, self.parallel)
+            }
+        }
+        Builtin::dispatch(&*self.path, Visit { field: self, x, w, w_star, out, parallel })
+    }
+}
+
+impl<const D: usize> Field<D> {
+    /// [`Field::velocities`] with the path given as its concrete type (`path` is `self.path`).
+    #[inline]
+    pub fn velocities_with<P: Path<D> + ?Sized>(
+        &self,
+        path: &P,
+        x: &[Vector<D>],
+        w: &[Real],
+        w_star: Real,
+        out: &mut Velocities<D>,
+        parallel: bool,
+    ) {
         let g = &self.gains;
         let period = self.period();
         let Velocities { ux, uw, repulsion, phi, hood } = out;
@@ -89,12 +124,13 @@ impl<const D: usize> Field<D> {
         let rep_scale = g.kw * g.d;
         let att_scale = g.c * g.kw;
         let robot = |i: usize, ux: &mut Vector<D>, uw: &mut Real, rep: &mut Real, phi: &mut Vector<D>| {
-            let (f, df) = self.path.eval(w[i]);
+            let (f, df) = path.eval(w[i]);
             let e = x[i] - f;
             let kphi = g.k.component_mul(&e);
             *ux = df * g.speed - kphi;
             *rep = rep_scale * hood.sum(i, w, period, &self.repulsion);
-            *uw = g.speed + kphi.dot(&df) - att_scale * wrapped_diff(w[i], w_star, period) + *rep;
+            // The path term last: it waits on the path's evaluation, the others do not.
+            *uw = (g.speed - att_scale * wrapped_diff(w[i], w_star, period) + *rep) + kphi.dot(&df);
             *phi = e;
         };
         if parallel {

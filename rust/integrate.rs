@@ -28,6 +28,7 @@ impl Integrator {
 
 use crate::field::{Field, Velocities, PAR_CHUNK};
 use crate::math::{wrap, Real, Vector};
+use crate::path::Path;
 use crate::target::SharedTarget;
 use rayon::prelude::*;
 
@@ -43,7 +44,7 @@ pub struct State<const D: usize> {
 }
 
 #[inline]
-fn wrap_opt(a: Real, period: Option<Real>) -> Real {
+pub(crate) fn wrap_opt(a: Real, period: Option<Real>) -> Real {
     match period {
         Some(p) => wrap(a, p),
         None => a,
@@ -111,10 +112,12 @@ pub fn euler_step<const D: usize>(state: &mut State<D>, v: &Velocities<D>, dt: R
     finite
 }
 
-/// One RK4 step from `state`, whose velocities `k1` were evaluated already. Returns whether
+/// One RK4 step from `state`, whose velocities `k1` were evaluated already (`path` is
+/// `field.path` as its concrete type). Returns whether
 /// every new value is finite.
-pub fn rk4_step<const D: usize>(
+pub fn rk4_step<const D: usize, P: Path<D> + ?Sized>(
     field: &Field<D>,
+    path: &P,
     state: &mut State<D>,
     k1: &Velocities<D>,
     dt: Real,
@@ -134,7 +137,7 @@ pub fn rk4_step<const D: usize>(
         } else {
             sx.iter_mut().zip(sw.iter_mut()).enumerate().for_each(fill);
         }
-        field.velocities(sx, sw, state.target.advanced(h), into, parallel);
+        field.velocities_with(path, sx, sw, state.target.advanced(h), into, parallel);
     };
     stage(0.5 * dt, k1, k2);
     stage(0.5 * dt, k2, k3);

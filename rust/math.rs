@@ -59,12 +59,13 @@ pub fn sin_cos(x: Real) -> (Real, Real) {
     // PIO2_1 has 33 significant bits, so n * PIO2_1 is exact for |n| < 2^20.
     let r = (x - n * PIO2_1) - n * PIO2_1T;
     let (s, c) = kernel_sin_cos(r);
-    match (n as i64) & 3 {
-        0 => (s, c),
-        1 => (c, -s),
-        2 => (-s, -c),
-        _ => (-c, s),
-    }
+    // Quadrant q: (s, c), (c, -s), (-s, -c), (-c, s). Without branches or a jump table,
+    // which robots in different quadrants would make the predictor miss.
+    let q = n as i64 as u64;
+    let odd = q & 1 != 0;
+    let (a, b) = (if odd { c } else { s }, if odd { -s } else { c });
+    let flip = (q & 2) << 62;
+    (f64::from_bits(a.to_bits() ^ flip), f64::from_bits(b.to_bits() ^ flip))
 }
 
 /// sin and cos on [-pi/4, pi/4] (FreeBSD msun `__kernel_sin`, `__kernel_cos` polynomials,

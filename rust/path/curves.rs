@@ -14,6 +14,7 @@ pub struct Circle {
 }
 
 impl Path<2> for Circle {
+    #[inline]
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
         let (s, c) = sin_cos(w);
         let r = self.radius;
@@ -38,6 +39,7 @@ pub struct Ellipse {
 }
 
 impl Path<2> for Ellipse {
+    #[inline]
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
         let (s, c) = sin_cos(w);
         let (rs, rc) = sin_cos(self.rotation);
@@ -61,6 +63,7 @@ pub struct FigureEight {
 }
 
 impl Path<2> for FigureEight {
+    #[inline]
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
         let (s, c) = sin_cos(w);
         let (a, b) = (self.a, self.b);
@@ -94,6 +97,7 @@ pub struct LissajousCurve {
 }
 
 impl Path<2> for LissajousCurve {
+    #[inline]
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
         let (sx, cx) = sin_cos(self.p * w + self.delta);
         let (sy, cy) = sin_cos(self.q * w);
@@ -117,6 +121,7 @@ pub struct Line<const D: usize> {
 }
 
 impl<const D: usize> Path<D> for Line<D> {
+    #[inline]
     fn eval(&self, w: Real) -> (Vector<D>, Vector<D>) {
         (self.point + self.direction * w, self.direction)
     }
@@ -137,6 +142,7 @@ pub struct Helix {
 }
 
 impl Path<3> for Helix {
+    #[inline]
     fn eval(&self, w: Real) -> (Vector<3>, Vector<3>) {
         let (s, c) = sin_cos(w);
         let r = self.radius;
@@ -163,6 +169,7 @@ pub struct LissajousKnot {
 }
 
 impl Path<3> for LissajousKnot {
+    #[inline]
     fn eval(&self, w: Real) -> (Vector<3>, Vector<3>) {
         let mut f = self.center;
         let mut df = Vector::<3>::zeros();

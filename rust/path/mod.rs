@@ -7,6 +7,7 @@ pub mod expression;
 pub mod spec;
 
 use crate::math::{Real, Vector};
+use std::any::Any;
 use std::sync::Arc;
 
 pub use curves::{Circle, Ellipse, FigureEight, Helix, Line, LissajousCurve, LissajousKnot};
@@ -14,7 +15,10 @@ pub use expression::ExpressionPath;
 pub use spec::PathSpec;
 
 /// A desired path in D dimensions, parametrised by the virtual coordinate w.
-pub trait Path<const D: usize>: Send + Sync + std::fmt::Debug {
+///
+/// `Any` so that hot loops can find the concrete built-in curve behind a `dyn Path` once per
+/// call and run a copy of themselves compiled for it (see [`Dispatch`]).
+pub trait Path<const D: usize>: Send + Sync + std::fmt::Debug + Any {
     /// Position f(w) and tangent f'(w) = df/dw, computed together (they share sines and cosines).
     fn eval(&self, w: Real) -> (Vector<D>, Vector<D>);
 
@@ -29,6 +33,62 @@ pub trait Path<const D: usize>: Send + Sync + std::fmt::Debug {
     /// Tangent f'(w).
     fn tangent(&self, w: Real) -> Vector<D> {
         self.eval(w).1
+    }
+}
+
+/// Code generic over the path type, run by [`Dispatch::dispatch`] on the concrete curve.
+pub trait PathVisitor<const D: usize> {
+    /// What the visit returns.
+    type Output;
+    /// Runs with the path's concrete type `P` known (a built-in curve), or `dyn Path<D>`.
+    fn visit<P: Path<D> + ?Sized>(self, path: &P) -> Self::Output;
+}
+
+/// Static dispatch over the built-in curves of each dimension: a loop that evaluates the path
+/// once per robot and step is compiled once per curve, with the evaluation inlined, instead of
+/// making a virtual call per robot (which also stalls the loop on the call's result).
+pub trait Dispatch<const D: usize> {
+    /// Calls `visitor` with the concrete type behind `path` when it is a built-in curve, with
+    /// `dyn Path<D>` otherwise (expression paths, user types).
+    fn dispatch<V: PathVisitor<D>>(path: &dyn Path<D>, visitor: V) -> V::Output;
+}
+
+/// The implementor of [`Dispatch`] for D = 2 and 3.
+pub struct Builtin;
+
+impl Dispatch<2> for Builtin {
+    #[inline]
+    fn dispatch<V: PathVisitor<2>>(path: &dyn Path<2>, visitor: V) -> V::Output {
+        let any = path as &dyn Any;
+        if let Some(p) = any.downcast_ref::<Circle>() {
+            visitor.visit(p)
+        } else if let Some(p) = any.downcast_ref::<FigureEight>() {
+            visitor.visit(p)
+        } else if let Some(p) = any.downcast_ref::<Ellipse>() {
+            visitor.visit(p)
+        } else if let Some(p) = any.downcast_ref::<LissajousCurve>() {
+            visitor.visit(p)
+        } else if let Some(p) = any.downcast_ref::<Line<2>>() {
+            visitor.visit(p)
+        } else {
+            visitor.visit(path)
+        }
+    }
+}
+
+impl Dispatch<3> for Builtin {
+    #[inline]
+    fn dispatch<V: PathVisitor<3>>(path: &dyn Path<3>, visitor: V) -> V::Output {
+        let any = path as &dyn Any;
+        if let Some(p) = any.downcast_ref::<Helix>() {
+            visitor.visit(p)
+        } else if let Some(p) = any.downcast_ref::<LissajousKnot>() {
+            visitor.visit(p)
+        } else if let Some(p) = any.downcast_ref::<Line<3>>() {
+            visitor.visit(p)
+        } else {
+            visitor.visit(path)
+        }
     }
 }
 

@@ -1,11 +1,9 @@
 //! Batches of rollouts: many independent point-robot runs advanced together, in parallel
 //! across rollouts, writing their rows straight into caller-owned arrays.
 
-use super::point::{AnyPointSim, Recorder};
+use super::point::{AnyPointSim, Recorder, Row};
 use super::summary::{RunSummary, SummaryRecorder, SummarySpec};
 use crate::error::{CoreError, CoreResult};
-use crate::field::Velocities;
-use crate::integrate::State;
 use crate::math::Real;
 use rayon::prelude::*;
 
@@ -63,25 +61,25 @@ pub struct RowSink<'a> {
 }
 
 impl Recorder for RowSink<'_> {
-    fn record<const D: usize>(&mut self, t: Real, state: &State<D>, vel: &Velocities<D>) {
-        let (n, r) = (state.w.len(), self.row);
+    fn record<const D: usize>(&mut self, row: &Row<'_, D>) {
+        let (n, r) = (row.w.len(), self.row);
         if let Some(o) = &mut self.x {
-            o.write(r * n * D, state.x.iter().flat_map(|v| v.iter().copied()));
+            o.write(r * n * D, row.x.iter().flat_map(|v| v.iter().copied()));
         }
         if let Some(o) = &mut self.path_error {
-            o.write(r * n * D, vel.phi.iter().flat_map(|v| v.iter().copied()));
+            o.write(r * n * D, row.phi.iter().flat_map(|v| v.iter().copied()));
         }
         if let Some(o) = &mut self.w {
-            o.write(r * n, state.w.iter().copied());
+            o.write(r * n, row.w.iter().copied());
         }
         if let Some(o) = &mut self.repulsion {
-            o.write(r * n, vel.repulsion.iter().copied());
+            o.write(r * n, row.repulsion.iter().copied());
         }
         if let Some(o) = &mut self.w_star {
-            o.write(r, std::iter::once(state.target.w_star));
+            o.write(r, std::iter::once(row.w_star));
         }
         if let Some(s) = &mut self.summary {
-            s.record(t, state, vel);
+            s.record(row);
         }
         self.row += 1;
     }

@@ -6,6 +6,6 @@ pub mod robots;
 pub mod summary;
 
 pub use batch::{Batch, Out, RowSink};
-pub use point::{AnyPointSim, Frames, PointSim, PointSimSpec, Recorder};
+pub use point::{AnyPointSim, Frames, PointSim, PointSimSpec, Recorder, Row};
 pub use robots::{EventKind, Mode, RobotFrames, RobotSim, RobotSimSpec};
 pub use summary::{RunSummary, SummaryRecorder, SummarySpec};

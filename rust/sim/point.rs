@@ -2,9 +2,10 @@
 
 use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
-use crate::integrate::{euler_step, rk4_step, Integrator, Rk4Scratch, State};
-use crate::math::{wrap, Real, Vector};
-use crate::path::{AnyPath, Path};
+use crate::integrate::{euler_step, rk4_step, wrap_opt, Integrator, Rk4Scratch, State};
+use crate::math::{wrap, wrapped_diff, Real, Vector};
+use crate::neighbors::{direction, BRUTE_FORCE_MAX};
+use crate::path::{AnyPath, Builtin, Dispatch, Path, PathVisitor};
 use crate::repulsion::{Repulsion, RepulsionKind};
 use crate::target::SharedTarget;
 use std::sync::Arc;
@@ -97,22 +98,41 @@ impl Frames {
     }
 }
 
+/// One recorded state: time, state and the terms evaluated there.
+#[derive(Debug, Clone, Copy)]
+pub struct Row<'a, const D: usize> {
+    /// Time, s.
+    pub t: Real,
+    /// Positions.
+    pub x: &'a [Vector<D>],
+    /// Virtual coordinates.
+    pub w: &'a [Real],
+    /// The target.
+    pub w_star: Real,
+    /// Repulsion terms Kw D mu.
+    pub repulsion: &'a [Real],
+    /// Path errors x - f(w).
+    pub phi: &'a [Vector<D>],
+}
+
 /// Receives the recorded states of a run (full frames, or running summaries).
 pub trait Recorder {
-    /// One recorded state at time `t`, with the velocities evaluated there.
-    fn record<const D: usize>(&mut self, t: Real, state: &State<D>, vel: &Velocities<D>);
+    /// One recorded state.
+    fn record<const D: usize>(&mut self, row: &Row<'_, D>);
 }
 
 impl Recorder for Frames {
-    fn record<const D: usize>(&mut self, t: Real, state: &State<D>, vel: &Velocities<D>) {
-        self.t.push(t);
-        self.w_star.push(state.target.w_star);
-        self.w.extend_from_slice(&state.w);
-        self.repulsion.extend_from_slice(&vel.repulsion);
-        for (x, phi) in state.x.iter().zip(&vel.phi) {
-            self.x.extend_from_slice(x.as_slice());
-            self.path_error.extend_from_slice(phi.as_slice());
-        }
+    #[inline]
+    fn record<const D: usize>(&mut self, row: &Row<'_, D>) {
+        // `extend` with exact-length iterators: one capacity check and one length update per
+        // array and row (pushes update the length per value, `extend_from_slice` calls memcpy).
+        self.t.push(row.t);
+        self.w_star.push(row.w_star);
+        self.w.extend(row.w.iter().copied());
+        self.repulsion.extend(row.repulsion.iter().copied());
+        let n = row.x.len();
+        self.x.extend((0..n * D).map(|k| row.x[k / D][k % D]));
+        self.path_error.extend((0..n * D).map(|k| row.phi[k / D][k % D]));
     }
 }
 
@@ -131,7 +151,10 @@ pub struct PointSim<const D: usize> {
     pool: Option<Arc<rayon::ThreadPool>>,
 }
 
-impl<const D: usize> PointSim<D> {
+impl<const D: usize> PointSim<D>
+where
+    Builtin: Dispatch<D>,
+{
     fn new(path: Arc<dyn Path<D>>, spec: &PointSimSpec) -> CoreResult<Self> {
         let n = spec.w0.len();
         let k = match spec.k.len() {
@@ -273,7 +296,15 @@ impl<const D: usize> PointSim<D> {
     }
 
     fn record<R: Recorder>(&self, rec: &mut R) {
-        rec.record(self.step as Real * self.dt, &self.state, &self.vel);
+        let (s, v) = (&self.state, &self.vel);
+        rec.record(&Row {
+            t: self.step as Real * self.dt,
+            x: &s.x,
+            w: &s.w,
+            w_star: s.target.w_star,
+            repulsion: &v.repulsion,
+            phi: &v.phi,
+        });
     }
 
     /// Advances `steps` steps, recording into `frames` every state whose step index is a
@@ -292,37 +323,197 @@ impl<const D: usize> PointSim<D> {
     }
 
     fn advance_here<R: Recorder>(&mut self, steps: u64, record_every: u64, frames: &mut R) -> CoreResult<()> {
-        let every = record_every.max(1);
+        struct Visit<'a, const D: usize, R> {
+            sim: &'a mut PointSim<D>,
+            steps: u64,
+            every: u64,
+            frames: &'a mut R,
+        }
+        impl<const D: usize, R: Recorder> PathVisitor<D> for Visit<'_, D, R>
+        where
+            Builtin: Dispatch<D>,
+        {
+            type Output = CoreResult<()>;
+            fn visit<P: Path<D> + ?Sized>(self, path: &P) -> CoreResult<()> {
+                self.sim.advance_with(path, self.steps, self.every, self.frames)
+            }
+        }
+        let path = self.field.path.clone();
+        Builtin::dispatch(&*path, Visit { sim: self, steps, every: record_every.max(1), frames })
+    }
+
+    /// The stepping loop, compiled for the path's concrete type (`path` is `self.field.path`).
+    fn advance_with<P: Path<D> + ?Sized, R: Recorder>(
+        &mut self,
+        path: &P,
+        steps: u64,
+        every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
+        if self.integrator == Integrator::Euler && self.state.w.len() <= BRUTE_FORCE_MAX && !self.parallel {
+            return self.advance_small(path, steps, every, frames);
+        }
         for _ in 0..steps {
-            self.ensure_velocities();
+            if !self.vel_valid {
+                let s = &self.state;
+                self.field.velocities_with(path, &s.x, &s.w, s.target.w_star, &mut self.vel, self.parallel);
+                self.vel_valid = true;
+            }
             if self.step % every == 0 {
                 self.record(frames);
             }
             let ok = match self.integrator {
                 Integrator::Euler => euler_step(&mut self.state, &self.vel, self.dt, self.parallel),
-                Integrator::Rk4 => {
-                    rk4_step(&self.field, &mut self.state, &self.vel, self.dt, &mut self.rk4, self.parallel)
-                }
+                Integrator::Rk4 => rk4_step(
+                    &self.field,
+                    path,
+                    &mut self.state,
+                    &self.vel,
+                    self.dt,
+                    &mut self.rk4,
+                    self.parallel,
+                ),
             };
             self.vel_valid = false;
             self.step += 1;
             if !ok {
-                let robot = self
-                    .state
-                    .x
-                    .iter()
-                    .zip(&self.state.w)
-                    .position(|(x, w)| !w.is_finite() || x.iter().any(|c| !c.is_finite()))
-                    .unwrap_or(0);
-                return Err(CoreError::NonFinite {
-                    step: self.step,
-                    robot,
-                    hint: "a path expression left its domain, or the step is unstable (reduce dt or the gains k)"
-                        .into(),
-                });
+                return Err(self.non_finite());
             }
         }
         Ok(())
+    }
+
+    /// The error for a state that went non-finite, naming the first such robot.
+    fn non_finite(&self) -> CoreError {
+        let robot = self
+            .state
+            .x
+            .iter()
+            .zip(&self.state.w)
+            .position(|(x, w)| !w.is_finite() || x.iter().any(|c| !c.is_finite()))
+            .unwrap_or(0);
+        CoreError::NonFinite {
+            step: self.step,
+            robot,
+            hint: "a path expression left its domain, or the step is unstable (reduce dt or the gains k)"
+                .into(),
+        }
+    }
+
+    /// The Euler loop for small platoons, fused: pair sums, field, recording and update in one
+    /// pass per step, on copies of the state in fixed-size arrays (registers, for the sizes
+    /// compiled separately), so the steps cost what their arithmetic does. Every number is
+    /// computed in the same order as by [`Field::velocities`] and [`euler_step`], so the
+    /// results are bit-identical to the general loop (tested).
+    fn advance_small<P: Path<D> + ?Sized, R: Recorder>(
+        &mut self,
+        path: &P,
+        steps: u64,
+        every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
+        match self.state.w.len() {
+            1 => self.fused::<1, P, R>(path, steps, every, frames),
+            2 => self.fused::<2, P, R>(path, steps, every, frames),
+            3 => self.fused::<3, P, R>(path, steps, every, frames),
+            4 => self.fused::<4, P, R>(path, steps, every, frames),
+            _ => self.fused::<BRUTE_FORCE_MAX, P, R>(path, steps, every, frames),
+        }
+    }
+
+    /// [`PointSim::advance_small`] for `M` robots, or any number up to `M` when `M` is
+    /// [`BRUTE_FORCE_MAX`].
+    #[inline(always)]
+    fn fused<const M: usize, P: Path<D> + ?Sized, R: Recorder>(
+        &mut self,
+        path: &P,
+        steps: u64,
+        every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
+        let n = if M < BRUTE_FORCE_MAX { M } else { self.state.w.len() };
+        let g = self.field.gains;
+        let rep = self.field.repulsion;
+        let mut target = self.state.target;
+        // From the path, not the target: for the built-in curves a constant after inlining.
+        let period = path.period();
+        let (dt, rep_scale, att_scale) = (self.dt, g.kw * g.d, g.c * g.kw);
+        let zero = Vector::<D>::zeros();
+        // The state lives in local arrays whose addresses are never taken (the recorder gets
+        // copies), so that for the small sizes they stay in registers.
+        let (mut x, mut w) = ([zero; M], [0.0; M]);
+        for i in 0..n {
+            x[i] = self.state.x[i];
+            w[i] = self.state.w[i];
+        }
+        let (mut ux, mut uw, mut repulsion, mut phi) = ([zero; M], [0.0; M], [0.0; M], [zero; M]);
+        let mut step = self.step;
+        let mut phase = step % every;
+        let mut finite = true;
+        for _ in 0..steps {
+            let mut mu = [0.0; M];
+            for i in 0..n {
+                for k in i + 1..n {
+                    let d = wrapped_diff(w[i], w[k], period);
+                    let a = rep.alpha(d.abs());
+                    if a != 0.0 {
+                        let push = a * direction(d, i, k);
+                        mu[i] += push;
+                        mu[k] -= push;
+                    }
+                }
+            }
+            for i in 0..n {
+                let (f, df) = path.eval(w[i]);
+                let e = x[i] - f;
+                let kphi = g.k.component_mul(&e);
+                ux[i] = df * g.speed - kphi;
+                let r = rep_scale * mu[i];
+                repulsion[i] = r;
+                uw[i] = (g.speed - att_scale * wrapped_diff(w[i], target.w_star, period) + r) + kphi.dot(&df);
+                phi[i] = e;
+            }
+            if phase == 0 {
+                let (x, w, repulsion, phi) = (x, w, repulsion, phi);
+                frames.record(&Row {
+                    t: step as Real * self.dt,
+                    x: &x[..n],
+                    w: &w[..n],
+                    w_star: target.w_star,
+                    repulsion: &repulsion[..n],
+                    phi: &phi[..n],
+                });
+            }
+            phase += 1;
+            if phase == every {
+                phase = 0;
+            }
+            let mut probe = 0.0;
+            for i in 0..n {
+                x[i] += ux[i] * dt;
+                w[i] = wrap_opt(w[i] + wrap_opt(dt * uw[i], period), period);
+                // v - v is 0 for finite v and NaN otherwise: one test per step for all values.
+                probe += x[i].iter().fold(w[i] - w[i], |acc, c| acc + (c - c));
+            }
+            target.w_star = target.advanced(dt);
+            step += 1;
+            if probe != 0.0 {
+                finite = false;
+                break;
+            }
+        }
+        for i in 0..n {
+            self.state.x[i] = x[i];
+            self.state.w[i] = w[i];
+        }
+        self.state.target = target;
+        self.step = step;
+        self.vel_valid = false;
+        if finite {
+            Ok(())
+        } else {
+            Err(self.non_finite())
+        }
     }
 
     /// Records the current state as one row.
@@ -582,20 +773,92 @@ mod tests {
         }
     }
 
+    /// The general loop, from the public pieces: the field, then the Euler step.
+    fn general_loop<const D: usize>(sim: &PointSim<D>, steps: u64) -> Frames
+    where
+        Builtin: Dispatch<D>,
+    {
+        let field = sim.field().clone();
+        let mut state = sim.state().clone();
+        let n = state.w.len();
+        let (mut vel, mut frames) = (Velocities::<D>::new(n), Frames::with_capacity(n, D, 0));
+        for step in 0..steps {
+            field.velocities(&state.x, &state.w, state.target.w_star, &mut vel, false);
+            let row = Row {
+                t: step as Real * sim.dt,
+                x: &state.x,
+                w: &state.w,
+                w_star: state.target.w_star,
+                repulsion: &vel.repulsion,
+                phi: &vel.phi,
+            };
+            frames.record(&row);
+            assert!(euler_step(&mut state, &vel, sim.dt, false));
+        }
+        frames
+    }
+
+    #[test]
+    fn fused_small_loop_equals_the_general_loop_bit_for_bit() {
+        let paths = [
+            circle(1.8),
+            PathSpec::Lissajous { center: [0.2, -0.1], a: 2.0, b: 0.5 }.build().unwrap(),
+            PathSpec::Line { point: vec![0.0, 1.0], direction: vec![1.0, 0.5] }.build().unwrap(),
+            PathSpec::Helix { center: [0.0, 0.0, 0.0], radius: 1.5, pitch: 0.7 }.build().unwrap(),
+        ];
+        for path in paths {
+            for n in [1usize, 2, 3, 4, 5, 9] {
+                for kind in [RepulsionKind::Bounded, RepulsionKind::Paper] {
+                    let dim = path.dim();
+                    // Crowded on purpose: every pair interacts, some saturate, one tie.
+                    let w0: Vec<f64> = (0..n).map(|i| 0.3 + 0.2 * i as f64 - 0.05 * (i % 2) as f64).collect();
+                    let mut w0 = w0;
+                    if n > 3 {
+                        w0[3] = w0[2];
+                    }
+                    let x0: Vec<f64> = (0..n * dim)
+                        .map(|k| 1.5 * ((k * 37 % 11) as f64 / 11.0 - 0.5) + 0.3 * k as f64)
+                        .collect();
+                    let mut s = spec(path.clone(), x0, w0, Integrator::Euler);
+                    s.repulsion = kind;
+                    let steps = 300;
+                    let mut sim = s.build().unwrap();
+                    let mut fused = sim.frames(steps);
+                    sim.advance(steps as u64, 1, &mut fused).unwrap();
+                    let general = match s.build().unwrap() {
+                        AnyPointSim::D2(g) => general_loop(&g, steps as u64),
+                        AnyPointSim::D3(g) => general_loop(&g, steps as u64),
+                    };
+                    assert_eq!(fused, general, "path dim {dim}, {n} robots, {kind:?}");
+                    assert!(fused.repulsion.iter().any(|&r| r != 0.0) || n == 1);
+                }
+            }
+        }
+    }
+
     /// Timing aid for profiling (`cargo test --release small_rollout_timing -- --ignored --nocapture`).
     #[test]
     #[ignore]
     fn small_rollout_timing() {
-        let s =
-            spec(circle(1.8), vec![-4.0, -4.0, -3.5, 4.0, 2.0, 3.75], vec![0.5, 1.0, 1.5], Integrator::Euler);
-        let start = std::time::Instant::now();
-        let reps = 20_000;
-        for _ in 0..reps {
-            let mut sim = s.build().unwrap();
-            let mut frames = sim.frames(2);
-            sim.advance(1000, 1000, &mut frames).unwrap();
+        let sizes: Vec<usize> = std::env::var("PLATOON_SIZES")
+            .map(|s| s.split(",").map(|v| v.parse().unwrap()).collect())
+            .unwrap_or(vec![1, 2, 3, 6, 12]);
+        for n in sizes {
+            let w0: Vec<f64> = (0..n).map(|i| 0.5 + 0.5 * i as f64).collect();
+            let x0: Vec<f64> = w0.iter().flat_map(|w| [-4.0 + w, 4.0 - w]).collect();
+            let s = spec(circle(1.8), x0, w0, Integrator::Euler);
+            let mut per = f64::INFINITY;
+            for _ in 0..20 {
+                let start = std::time::Instant::now();
+                let reps = 500;
+                for _ in 0..reps {
+                    let mut sim = s.build().unwrap();
+                    let mut frames = sim.frames(1000);
+                    sim.advance(1000, 1, &mut frames).unwrap();
+                }
+                per = per.min(start.elapsed().as_secs_f64() / reps as f64);
+            }
+            println!("{n} robots x 1000 steps: {:.1} us", per * 1e6);
         }
-        let per = start.elapsed().as_secs_f64() / reps as f64;
-        println!("3 robots x 1000 steps: {:.1} us", per * 1e6);
     }
 }

@@ -1,9 +1,7 @@
 //! Running summaries: the figures of `platoon.metrics.summary`, computed on the recorded rows
 //! as they come, so a sweep of many rollouts need not keep their trajectories.
 
-use super::point::Recorder;
-use crate::field::Velocities;
-use crate::integrate::State;
+use super::point::{Recorder, Row};
 use crate::math::{wrap, Real};
 
 /// What a run achieved (distances in m, angles in rad, times in s), as `metrics.Summary`.
@@ -142,11 +140,11 @@ impl SummaryRecorder {
 }
 
 impl Recorder for SummaryRecorder {
-    fn record<const D: usize>(&mut self, t: Real, state: &State<D>, vel: &Velocities<D>) {
+    fn record<const D: usize>(&mut self, row: &Row<'_, D>) {
         let spec = self.spec;
-        let w = &state.w;
+        let (t, w) = (row.t, row.w);
         let n = w.len();
-        let err = vel.phi.iter().map(|e| e.norm()).fold(0.0, Real::max);
+        let err = row.phi.iter().map(|e| e.norm()).fold(0.0, Real::max);
         self.measure_gaps(w);
         let gap_err = self.gaps.iter().map(|g| (g - spec.d_opt).abs()).fold(0.0, Real::max);
         if err < spec.tol_path && gap_err < spec.tol_gap {
@@ -171,7 +169,7 @@ impl Recorder for SummaryRecorder {
                 }
                 None => self.follow.extend_from_slice(&self.order),
             }
-            let rel = w.iter().map(|wi| wi - state.target.w_star);
+            let rel = w.iter().map(|wi| wi - row.w_star);
             if self.row == self.first_tail {
                 self.t_tail = t;
                 self.reference.clone_from(&self.follow);
