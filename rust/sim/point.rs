@@ -440,8 +440,9 @@ where
         let (dt, rep_scale, att_scale) = (self.dt, g.kw * g.d, g.c * g.kw);
         let zero = Vector::<D>::zeros();
         // The state lives in local arrays whose addresses are never taken (the recorder gets
-        // copies), so that for the small sizes they stay in registers.
+        // copies; element copies, not `copy_from_slice`), so that small sizes stay in registers.
         let (mut x, mut w) = ([zero; M], [0.0; M]);
+        #[allow(clippy::manual_memcpy)]
         for i in 0..n {
             x[i] = self.state.x[i];
             w[i] = self.state.w[i];
@@ -492,8 +493,7 @@ where
             for i in 0..n {
                 x[i] += ux[i] * dt;
                 w[i] = wrap_opt(w[i] + wrap_opt(dt * uw[i], period), period);
-                // v - v is 0 for finite v and NaN otherwise: one test per step for all values.
-                probe += x[i].iter().fold(w[i] - w[i], |acc, c| acc + (c - c));
+                probe += x[i].iter().fold(not_finite_probe(w[i]), |acc, &c| acc + not_finite_probe(c));
             }
             target.w_star = target.advanced(dt);
             step += 1;
@@ -502,6 +502,7 @@ where
                 break;
             }
         }
+        #[allow(clippy::manual_memcpy)]
         for i in 0..n {
             self.state.x[i] = x[i];
             self.state.w[i] = w[i];
@@ -521,6 +522,13 @@ where
         self.ensure_velocities();
         self.record(frames);
     }
+}
+
+/// 0 for a finite `v`, NaN otherwise: summed over a state, one test per step for all values.
+#[inline(always)]
+#[allow(clippy::eq_op)]
+fn not_finite_probe(v: Real) -> Real {
+    v - v
 }
 
 /// A point-robot simulation of either dimension.
