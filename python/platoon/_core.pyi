@@ -73,8 +73,11 @@ class Simulation:
     @property
     def steps_done(self) -> int:
         """Steps taken so far."""
-    def advance(self, steps: int, record_every: int = 1) -> dict[str, NDArray[np.float64]]:
-        """Advances `steps` steps with the GIL released; returns the recorded rows."""
+    def advance(
+        self, steps: int, record_every: int = 1, snapshot: bool = False
+    ) -> dict[str, NDArray[np.float64]]:
+        """Advances `steps` steps with the GIL released; returns the recorded rows (and, with
+        `snapshot`, the final state as one more row)."""
     def snapshot(self) -> dict[str, NDArray[np.float64]]:
         """The current state as one recorded row."""
 

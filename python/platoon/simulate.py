@@ -182,6 +182,11 @@ def simulate(
         if stream_to is not None
         else _MemorySink()
     )
+    if total <= chunk and not show:
+        # One chunk (a fraction of a second): no interrupt handler, no bar, one call. Ctrl-C
+        # then interrupts as usual, once the chunk is done.
+        sink.append(sim.advance(total, every, snapshot=True))
+        return sink.trajectory(scenario, sim, complete=True)
     bar = progress_bar(show, total, scenario.name)
     with deferred_interrupt() as stop:
         try:

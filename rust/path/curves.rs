@@ -14,7 +14,7 @@ pub struct Circle {
 }
 
 impl Path<2> for Circle {
-    #[inline]
+    #[inline(always)]
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
         let (s, c) = sin_cos(w);
         let r = self.radius;
@@ -39,7 +39,7 @@ pub struct Ellipse {
 }
 
 impl Path<2> for Ellipse {
-    #[inline]
+    #[inline(always)]
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
         let (s, c) = sin_cos(w);
         let (rs, rc) = sin_cos(self.rotation);
@@ -63,15 +63,18 @@ pub struct FigureEight {
 }
 
 impl Path<2> for FigureEight {
-    #[inline]
+    #[inline(always)]
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
         let (s, c) = sin_cos(w);
         let (a, b) = (self.a, self.b);
         let g = 1.0 + b * s * s;
         let dg = 2.0 * b * s * c;
-        let f = Vector::<2>::new(a * c / g, a * s * c / g);
+        // One division: the four of the textbook form cost more than the rest of the step.
+        let inv = 1.0 / g;
+        let ainv2 = a * inv * inv;
+        let f = Vector::<2>::new(a * c * inv, a * s * c * inv);
         let cos2w = c * c - s * s;
-        let df = Vector::<2>::new(a * (-s * g - c * dg) / (g * g), a * (cos2w * g - s * c * dg) / (g * g));
+        let df = Vector::<2>::new((-s * g - c * dg) * ainv2, (cos2w * g - s * c * dg) * ainv2);
         (self.center + f, df)
     }
     fn period(&self) -> Option<Real> {
@@ -97,7 +100,7 @@ pub struct LissajousCurve {
 }
 
 impl Path<2> for LissajousCurve {
-    #[inline]
+    #[inline(always)]
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
         let (sx, cx) = sin_cos(self.p * w + self.delta);
         let (sy, cy) = sin_cos(self.q * w);
@@ -121,7 +124,7 @@ pub struct Line<const D: usize> {
 }
 
 impl<const D: usize> Path<D> for Line<D> {
-    #[inline]
+    #[inline(always)]
     fn eval(&self, w: Real) -> (Vector<D>, Vector<D>) {
         (self.point + self.direction * w, self.direction)
     }
@@ -142,7 +145,7 @@ pub struct Helix {
 }
 
 impl Path<3> for Helix {
-    #[inline]
+    #[inline(always)]
     fn eval(&self, w: Real) -> (Vector<3>, Vector<3>) {
         let (s, c) = sin_cos(w);
         let r = self.radius;
@@ -169,7 +172,7 @@ pub struct LissajousKnot {
 }
 
 impl Path<3> for LissajousKnot {
-    #[inline]
+    #[inline(always)]
     fn eval(&self, w: Real) -> (Vector<3>, Vector<3>) {
         let mut f = self.center;
         let mut df = Vector::<3>::zeros();

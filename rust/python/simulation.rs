@@ -125,22 +125,30 @@ impl PySimulation {
     }
 
     /// Advances `steps` steps with the GIL released, returning the recorded rows (states whose
-    /// step index is a multiple of `record_every`, taken before stepping from them) as arrays.
-    #[pyo3(signature = (steps, record_every = 1))]
+    /// step index is a multiple of `record_every`, taken before stepping from them) as arrays;
+    /// with `snapshot`, the state after the last step is appended as one more row.
+    #[pyo3(signature = (steps, record_every = 1, snapshot = false))]
     fn advance<'py>(
         &mut self,
         py: Python<'py>,
         steps: u64,
         record_every: u64,
+        snapshot: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         if record_every == 0 {
             return Err(CoreError::invalid("record_every", "must be >= 1").into());
         }
         let start = self.sim.steps_done();
         let rows = (start + steps).div_ceil(record_every) - start.div_ceil(record_every);
-        let mut frames = self.sim.frames(rows as usize);
+        let mut frames = self.sim.frames(rows as usize + snapshot as usize);
         let sim = &mut self.sim;
-        py.detach(|| sim.advance(steps, record_every, &mut frames))?;
+        py.detach(|| {
+            sim.advance(steps, record_every, &mut frames)?;
+            if snapshot {
+                sim.snapshot(&mut frames);
+            }
+            Ok::<_, CoreError>(())
+        })?;
         frames_to_dict(py, frames)
     }
 
