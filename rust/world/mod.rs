@@ -9,6 +9,7 @@ pub mod laser;
 pub mod math;
 pub mod primitive;
 pub mod shapes;
+pub(crate) mod sweep;
 #[allow(clippy::module_inception)]
 pub mod world;
 

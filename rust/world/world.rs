@@ -9,6 +9,7 @@
 //! the box and narrow-phase tests themselves run in `f64`, so results are exact `f64` geometry.
 
 use std::cell::Cell;
+use std::sync::{Arc, Mutex};
 
 use parry2d::partitioning::{Bvh, BvhBuildStrategy};
 use rayon::prelude::*;
@@ -18,6 +19,7 @@ use super::laser::LaserSpec;
 use super::math::{f32_above, f32_down, f32_up, outward_aabb, ray_aabb_entry, rotate, unit, V2};
 use super::primitive::{Overlap, Primitive};
 use super::shapes::{Body, Obstacle};
+use super::sweep::{Sweep, BLOCK};
 use crate::error::{CoreError, CoreResult};
 
 /// What a ray or a robot ran into.
@@ -56,6 +58,9 @@ pub struct World {
     robot_prims: Vec<Primitive>,
     robot_bvh: Bvh,
     step: u64,
+    /// Unit vectors of the beams relative to the heading, for the last laser geometry seen
+    /// (field of view bits, beams): a scan rotates them instead of evaluating 1081 sines.
+    beam_table: Arc<Mutex<Option<(u64, usize, Arc<[V2]>)>>>,
 }
 
 /// Rays longer than this are cut to it so that the `f32` BVH bounds stay finite.
@@ -85,6 +90,7 @@ impl World {
             robot_prims: Vec::new(),
             robot_bvh: Bvh::new(),
             step: 0,
+            beam_table: Arc::default(),
         };
         world.place_robots(poses)?;
         Ok(world)
@@ -265,15 +271,47 @@ impl World {
         Ok(())
     }
 
+    /// The beams' unit vectors relative to the sensor heading (cached per geometry).
+    fn beams(&self, spec: &LaserSpec) -> Arc<[V2]> {
+        let key = (spec.fov.to_bits(), spec.samples);
+        let mut cache = self.beam_table.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((fov, n, table)) = cache.as_ref() {
+            if (*fov, *n) == key {
+                return table.clone();
+            }
+        }
+        let table: Arc<[V2]> = (0..spec.samples).map(|k| unit(spec.beam_angle(k))).collect();
+        *cache = Some((key.0, key.1, table.clone()));
+        table
+    }
+
+    /// Robot `robot`'s readings by angular sweep over the pieces its beams can reach (see
+    /// [`super::sweep`]): the nearest hit of every beam, exactly.
     fn scan_into(&self, robot: usize, spec: &LaserSpec, out: &mut [f32]) {
         let [x, y, theta] = self.poses[robot];
         let (s, c) = theta.sin_cos();
         let origin = V2::new(x, y) + rotate(V2::new(spec.mount[0], spec.mount[1]), c, s);
-        let heading = theta + spec.mount[2];
+        let (hs, hc) = crate::math::sin_cos(theta + spec.mount[2]);
+        let table = self.beams(spec);
+        let dirs: Vec<V2> = table.iter().map(|u| rotate(*u, hc, hs)).collect();
+        let n = spec.samples;
+        let (mut best, mut hit, mut block_max) = (vec![0.0; n], vec![false; n], vec![0.0; n.div_ceil(BLOCK)]);
+        let mut sweep = Sweep {
+            o: origin,
+            h: V2::new(hc, hs),
+            fov: spec.fov,
+            step: if n > 1 { spec.fov / (n - 1) as f64 } else { 0.0 },
+            dirs: &dirs,
+            best: &mut best,
+            hit: &mut hit,
+            block_max: &mut block_max,
+            range: spec.range_max.min(MAX_RAY),
+        };
+        sweep.reset();
+        sweep.pieces(&self.prims, &self.bvh, self.prims.len() <= LINEAR_MAX, None);
+        sweep.pieces(&self.robot_prims, &self.robot_bvh, self.robot_prims.len() <= LINEAR_MAX, Some(robot));
         for (k, r) in out.iter_mut().enumerate() {
-            let d = unit(heading + spec.beam_angle(k));
-            let hit = self.cast(origin, d, spec.range_max, Some(robot)).map(|(t, _)| t);
-            *r = spec.reading(hit, self.step, robot, k);
+            *r = spec.reading(hit[k].then_some(best[k]), self.step, robot, k);
         }
     }
 
@@ -821,6 +859,84 @@ mod tests {
         assert_eq!(field_of(w.scan_all(&[spec], &mut out[..7], None)), "out");
         assert_eq!(field_of(thread_pool(0)), "threads");
         assert!(w.scan_all(&[spec], &mut out, None).is_ok());
+    }
+
+    /// Every beam's nearest hit by brute force: each piece tested along the same direction.
+    fn brute_force_scan(w: &World, robot: usize, spec: &LaserSpec) -> Vec<f32> {
+        let [x, y, theta] = w.poses[robot];
+        let (s, c) = theta.sin_cos();
+        let o = V2::new(x, y) + rotate(V2::new(spec.mount[0], spec.mount[1]), c, s);
+        let (hs, hc) = crate::math::sin_cos(theta + spec.mount[2]);
+        (0..spec.samples)
+            .map(|k| {
+                let d = rotate(unit(spec.beam_angle(k)), hc, hs);
+                let all = w.prims.iter().map(|p| p.cast_ray(o, d, spec.range_max)).chain(
+                    w.robot_prims.iter().enumerate().map(|(j, p)| {
+                        if j == robot {
+                            None
+                        } else {
+                            p.cast_ray(o, d, spec.range_max)
+                        }
+                    }),
+                );
+                let t = all.flatten().fold(None, |m: Option<f64>, t| Some(m.map_or(t, |m| m.min(t))));
+                spec.reading(t, w.step, robot, k)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn world_sweep_scan_equals_brute_force() {
+        let mut seed = 11;
+        for (case, pieces) in [3usize, 12, 60, 400].into_iter().enumerate() {
+            let mut obs = vec![Obstacle::Polyline {
+                points: vec![[-12.0, -12.0], [12.0, -12.0], [12.0, 12.0], [-12.0, 12.0]],
+                closed: case % 2 == 0,
+            }];
+            for i in 0..pieces {
+                let (cx, cy) = (lcg(&mut seed) * 22.0 - 11.0, lcg(&mut seed) * 22.0 - 11.0);
+                let size = 0.05 + lcg(&mut seed) * if pieces > 100 { 0.4 } else { 1.5 };
+                obs.push(match i % 4 {
+                    0 => Obstacle::rect(cx - size, cy - 0.5 * size, cx + size, cy + 0.5 * size),
+                    1 => Obstacle::Box {
+                        center: [cx, cy],
+                        half_extents: [size, 0.3 * size],
+                        angle: lcg(&mut seed) * 3.0,
+                    },
+                    2 => Obstacle::Disc { center: [cx, cy], radius: size },
+                    _ => Obstacle::Polyline {
+                        points: vec![[cx, cy], [cx + size, cy + 2.0 * size], [cx - size, cy + size]],
+                        closed: false,
+                    },
+                });
+            }
+            let n = 7 + 20 * (case % 2);
+            let poses: Vec<[f64; 3]> = (0..n)
+                .map(|_| {
+                    [lcg(&mut seed) * 20.0 - 10.0, lcg(&mut seed) * 20.0 - 10.0, lcg(&mut seed) * 7.0 - 3.5]
+                })
+                .collect();
+            let w = World::new(obs, vec![Body::ERRATIC; n], &poses).unwrap();
+            let specs = [
+                LaserSpec::default(),
+                LaserSpec { fov: TAU, samples: 720, range_max: 8.0, ..LaserSpec::default() },
+                LaserSpec { fov: 1.0, samples: 2, mount: [0.1, -0.05, 0.4], ..LaserSpec::default() },
+                LaserSpec { samples: 1, range_min: 0.3, ..LaserSpec::default() },
+                LaserSpec { noise_std: 0.02, seed: 5, samples: 181, ..LaserSpec::default() },
+            ];
+            for spec in specs {
+                let mut out = vec![0.0_f32; n * spec.samples];
+                w.scan_all(&[spec], &mut out, None).unwrap();
+                for r in 0..n {
+                    let want = brute_force_scan(&w, r, &spec);
+                    assert_eq!(
+                        &out[r * spec.samples..(r + 1) * spec.samples],
+                        &want[..],
+                        "case {case} robot {r} {spec:?}"
+                    );
+                }
+            }
+        }
     }
 
     /// `cargo test --release world_scan_throughput -- --ignored --nocapture`
