@@ -60,8 +60,11 @@ pub struct World {
     step: u64,
     /// Unit vectors of the beams relative to the heading, for the last laser geometry seen
     /// (field of view bits, beams): a scan rotates them instead of evaluating 1081 sines.
-    beam_table: Arc<Mutex<Option<(u64, usize, Arc<[V2]>)>>>,
+    beam_table: Arc<Mutex<Option<BeamTable>>>,
 }
+
+/// Beam unit vectors for one laser geometry: (field of view bits, beams, vectors).
+type BeamTable = (u64, usize, Arc<[V2]>);
 
 /// Rays longer than this are cut to it so that the `f32` BVH bounds stay finite.
 const MAX_RAY: f64 = 1e30;
