@@ -262,10 +262,20 @@ impl World {
                 format!("needs {n} x {samples} ranges, got {}", out.len()),
             ));
         }
+        let spec_of = |i: usize| &specs[if specs.len() == 1 { 0 } else { i }];
+        let serial = n <= 1 || pool.is_some_and(|p| p.current_num_threads() <= 1);
+        if serial {
+            // On the caller's thread: handing a job to a one-thread pool costs a context
+            // switch each way, longer than a scan.
+            for (i, ranges) in out.chunks_mut(samples).enumerate() {
+                self.scan_into(i, spec_of(i), ranges);
+            }
+            return Ok(());
+        }
         let mut job = || {
-            out.par_chunks_mut(samples).enumerate().for_each(|(i, ranges)| {
-                self.scan_into(i, &specs[if specs.len() == 1 { 0 } else { i }], ranges)
-            })
+            out.par_chunks_mut(samples)
+                .enumerate()
+                .for_each(|(i, ranges)| self.scan_into(i, spec_of(i), ranges))
         };
         match pool {
             Some(pool) => pool.install(job),
