@@ -100,6 +100,19 @@ impl Primitive {
         }
     }
 
+    /// The bounds `(lo, hi)` of an axis-aligned rectangle (a four-sided polygon whose edges
+    /// all run along the axes), `None` for any other piece.
+    pub fn axis_rect(&self) -> Option<(V2, V2)> {
+        match self {
+            Primitive::Convex { vertices, normals }
+                if vertices.len() == 4 && normals.iter().all(|n| n.x == 0.0 || n.y == 0.0) =>
+            {
+                Some(points_bounds(vertices))
+            }
+            _ => None,
+        }
+    }
+
     /// Whether `p` lies in this piece (boundary included).
     pub fn contains_point(&self, p: V2) -> bool {
         match self {

@@ -54,6 +54,26 @@ pub(crate) fn atan2_approx(y: f64, x: f64) -> f64 {
     }
 }
 
+/// Entry distance in `[0, max]` of the ray from `o` with inverse direction `inv` into the
+/// closed box `[lo, hi]` (0 from inside; touching counts), by the slab test as the NumPy
+/// baseline computes it. A ray parallel to a slab is inside it for every t or for none.
+#[inline(always)]
+fn slab(o: V2, inv: V2, lo: V2, hi: V2, max: f64) -> Option<f64> {
+    let (mut t0, mut t1) = (0.0_f64, max);
+    for (lo, hi, o, inv) in [(lo.x, hi.x, o.x, inv.x), (lo.y, hi.y, o.y, inv.y)] {
+        if inv.is_infinite() {
+            if o < lo || o > hi {
+                return None;
+            }
+        } else {
+            let (a, b) = ((lo - o) * inv, (hi - o) * inv);
+            t0 = t0.max(a.min(b));
+            t1 = t1.min(a.max(b));
+        }
+    }
+    (t0 <= t1).then_some(t0)
+}
+
 /// One scan in progress: the sensor, its beams and their nearest hits so far.
 pub(crate) struct Sweep<'a> {
     /// Sensor origin.
@@ -66,6 +86,8 @@ pub(crate) struct Sweep<'a> {
     pub step: f64,
     /// Unit direction of every beam.
     pub dirs: &'a [V2],
+    /// Componentwise inverse of every beam's direction (for slab tests).
+    pub inv: &'a [V2],
     /// Nearest hit of each beam so far (the range where none).
     pub best: &'a mut [f64],
     /// Whether each beam hit anything.
@@ -158,13 +180,18 @@ impl Sweep<'_> {
         if !self.visible(dmin, &spans) {
             return;
         }
+        let rect = prim.axis_rect();
         for &(k0, k1) in &spans.0[..spans.1] {
             let mut changed = false;
             for k in k0..=k1 {
                 if self.best[k] < dmin {
                     continue;
                 }
-                if let Some(t) = prim.cast_ray(self.o, self.dirs[k], self.best[k]) {
+                let t = match rect {
+                    Some((lo, hi)) => slab(self.o, self.inv[k], lo, hi, self.best[k]),
+                    None => prim.cast_ray(self.o, self.dirs[k], self.best[k]),
+                };
+                if let Some(t) = t {
                     if t < self.best[k] || !self.hit[k] {
                         self.best[k] = t;
                         self.hit[k] = true;

@@ -307,6 +307,7 @@ impl World {
         let (hs, hc) = crate::math::sin_cos(theta + spec.mount[2]);
         let table = self.beams(spec);
         let dirs: Vec<V2> = table.iter().map(|u| rotate(*u, hc, hs)).collect();
+        let inv: Vec<V2> = dirs.iter().map(|d| V2::new(1.0 / d.x, 1.0 / d.y)).collect();
         let n = spec.samples;
         let (mut best, mut hit, mut block_max) = (vec![0.0; n], vec![false; n], vec![0.0; n.div_ceil(BLOCK)]);
         let mut sweep = Sweep {
@@ -315,6 +316,7 @@ impl World {
             fov: spec.fov,
             step: if n > 1 { spec.fov / (n - 1) as f64 } else { 0.0 },
             dirs: &dirs,
+            inv: &inv,
             best: &mut best,
             hit: &mut hit,
             block_max: &mut block_max,
@@ -901,6 +903,7 @@ mod tests {
     #[test]
     fn world_sweep_scan_equals_brute_force() {
         let mut seed = 11;
+        let (mut exact, mut total) = (0, 0);
         for (case, pieces) in [3usize, 12, 60, 400].into_iter().enumerate() {
             let mut obs = vec![Obstacle::Polyline {
                 points: vec![[-12.0, -12.0], [12.0, -12.0], [12.0, 12.0], [-12.0, 12.0]],
@@ -941,15 +944,22 @@ mod tests {
                 let mut out = vec![0.0_f32; n * spec.samples];
                 w.scan_all(&[spec], &mut out, None).unwrap();
                 for r in 0..n {
+                    // Rectangles are cast by the slab test, other pieces as by `cast_ray`:
+                    // readings agree to a float32 rounding, and mostly to the bit.
                     let want = brute_force_scan(&w, r, &spec);
-                    assert_eq!(
-                        &out[r * spec.samples..(r + 1) * spec.samples],
-                        &want[..],
-                        "case {case} robot {r} {spec:?}"
-                    );
+                    let got = &out[r * spec.samples..(r + 1) * spec.samples];
+                    for (k, (a, b)) in got.iter().zip(&want).enumerate() {
+                        assert!(
+                            (a - b).abs() <= f32::EPSILON * a.abs().max(1.0),
+                            "case {case} robot {r} beam {k}: {a} vs {b} {spec:?}"
+                        );
+                    }
+                    exact += got.iter().zip(&want).filter(|(a, b)| a == b).count();
+                    total += want.len();
                 }
             }
         }
+        assert!(exact as f64 > 0.99 * total as f64, "{exact} of {total} bit-identical");
     }
 
     /// `cargo test --release world_scan_throughput -- --ignored --nocapture`
