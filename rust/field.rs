@@ -1,6 +1,7 @@
 //! The DGVF law: the velocity of every robot and of its virtual coordinate.
 
-use crate::math::{wrapped_diff, Real, Vector};
+use crate::integrate::wrap_opt;
+use crate::math::{wrapped_diff, Real, Vector, LANES};
 use crate::neighbors::Neighborhood;
 use crate::path::{Builtin, Dispatch, Path, PathVisitor};
 use crate::repulsion::Repulsion;
@@ -116,39 +117,124 @@ impl<const D: usize> Field<D> {
         out: &mut Velocities<D>,
         parallel: bool,
     ) {
-        let g = &self.gains;
         let period = self.period();
         let Velocities { ux, uw, repulsion, phi, hood } = out;
-        hood.prepare(w, period, &self.repulsion);
+        hood.prepare(w, period, &self.repulsion, parallel);
         let hood = &*hood;
-        let rep_scale = g.kw * g.d;
-        let att_scale = g.c * g.kw;
-        let robot = |i: usize, ux: &mut Vector<D>, uw: &mut Real, rep: &mut Real, phi: &mut Vector<D>| {
-            let (f, df) = path.eval(w[i]);
-            let e = x[i] - f;
-            let kphi = g.k.component_mul(&e);
-            *ux = df * g.speed - kphi;
-            *rep = rep_scale * hood.sum(i, w, period, &self.repulsion);
-            // The path term last: it waits on the path's evaluation, the others do not.
-            *uw = (g.speed - att_scale * wrapped_diff(w[i], w_star, period) + *rep) + kphi.dot(&df);
-            *phi = e;
-        };
+        // Blocks of LANES robots: the path is evaluated for a whole block at once.
+        let block =
+            |b: usize, ux: &mut [Vector<D>], uw: &mut [Real], rep: &mut [Real], phi: &mut [Vector<D>]| {
+                let i0 = b * LANES;
+                let (f, df) = path.eval_lanes(&lanes_of(w, i0));
+                for j in 0..ux.len() {
+                    (ux[j], uw[j], rep[j], phi[j]) =
+                        self.robot_terms(i0 + j, f[j], df[j], x, w, w_star, period, hood);
+                }
+            };
         if parallel {
-            ux.par_iter_mut()
-                .zip(uw.par_iter_mut())
-                .zip(repulsion.par_iter_mut())
-                .zip(phi.par_iter_mut())
+            ux.par_chunks_mut(LANES)
+                .zip(uw.par_chunks_mut(LANES))
+                .zip(repulsion.par_chunks_mut(LANES))
+                .zip(phi.par_chunks_mut(LANES))
                 .enumerate()
-                .with_min_len(PAR_CHUNK)
-                .for_each(|(i, (((a, b), c), d))| robot(i, a, b, c, d));
+                .with_min_len(PAR_CHUNK / LANES)
+                .for_each(|(b, (((u, v), r), p))| block(b, u, v, r, p));
         } else {
-            for (i, (((a, b), c), d)) in
-                ux.iter_mut().zip(uw.iter_mut()).zip(repulsion.iter_mut()).zip(phi.iter_mut()).enumerate()
+            for (b, (((u, v), r), p)) in ux
+                .chunks_mut(LANES)
+                .zip(uw.chunks_mut(LANES))
+                .zip(repulsion.chunks_mut(LANES))
+                .zip(phi.chunks_mut(LANES))
+                .enumerate()
             {
-                robot(i, a, b, c, d);
+                block(b, u, v, r, p);
             }
         }
     }
+
+    /// Robot `i`'s (u_x, u_w, Kw D mu, phi) at the state (x, w, w*), given f(w_i) and f'(w_i);
+    /// `hood` prepared on `w`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn robot_terms(
+        &self,
+        i: usize,
+        f: Vector<D>,
+        df: Vector<D>,
+        x: &[Vector<D>],
+        w: &[Real],
+        w_star: Real,
+        period: Option<Real>,
+        hood: &Neighborhood,
+    ) -> (Vector<D>, Real, Real, Vector<D>) {
+        let g = &self.gains;
+        let e = x[i] - f;
+        let kphi = g.k.component_mul(&e);
+        let ux = df * g.speed - kphi;
+        let rep = g.kw * g.d * hood.sum(i, w, period, &self.repulsion);
+        // The path term last: it waits on the path's evaluation, the others do not.
+        let uw = (g.speed - g.c * g.kw * wrapped_diff(w[i], w_star, period) + rep) + kphi.dot(&df);
+        (ux, uw, rep, e)
+    }
+
+    /// One Euler step of the robots in a single pass (no velocity arrays): writes
+    /// x + dt u_x and wrap(w + wrap(dt u_w)) into `x_next`, `w_next`, exactly as
+    /// [`Field::velocities`] followed by [`crate::integrate::euler_step`] would; returns
+    /// whether every new value is finite. `hood` keeps the sorted order between steps.
+    #[allow(clippy::too_many_arguments)]
+    pub fn euler_into<P: Path<D> + ?Sized>(
+        &self,
+        path: &P,
+        x: &[Vector<D>],
+        w: &[Real],
+        w_star: Real,
+        dt: Real,
+        hood: &mut Neighborhood,
+        x_next: &mut [Vector<D>],
+        w_next: &mut [Real],
+        parallel: bool,
+    ) -> bool {
+        let period = self.period();
+        hood.prepare(w, period, &self.repulsion, parallel);
+        let hood = &*hood;
+        let block = |b: usize, xn: &mut [Vector<D>], wn: &mut [Real]| {
+            let i0 = b * LANES;
+            let (f, df) = path.eval_lanes(&lanes_of(w, i0));
+            let mut finite = true;
+            for j in 0..xn.len() {
+                let i = i0 + j;
+                let (ux, uw, _, _) = self.robot_terms(i, f[j], df[j], x, w, w_star, period, hood);
+                xn[j] = x[i] + ux * dt;
+                wn[j] = wrap_opt(w[i] + wrap_opt(dt * uw, period), period);
+                finite &= xn[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
+            }
+            finite
+        };
+        if parallel {
+            x_next
+                .par_chunks_mut(LANES)
+                .zip(w_next.par_chunks_mut(LANES))
+                .enumerate()
+                .with_min_len(PAR_CHUNK / LANES)
+                .map(|(b, (xn, wn))| block(b, xn, wn))
+                .reduce(|| true, |a, b| a & b)
+        } else {
+            let mut finite = true;
+            for (b, (xn, wn)) in x_next.chunks_mut(LANES).zip(w_next.chunks_mut(LANES)).enumerate() {
+                finite &= block(b, xn, wn);
+            }
+            finite
+        }
+    }
+}
+
+/// `w[i0..i0 + LANES]`, padded with zeros past the end.
+#[inline(always)]
+fn lanes_of(w: &[Real], i0: usize) -> [Real; LANES] {
+    let mut out = [0.0; LANES];
+    let n = (w.len() - i0).min(LANES);
+    out[..n].copy_from_slice(&w[i0..i0 + n]);
+    out
 }
 
 /// Robots per parallel task: large enough that scheduling costs vanish next to the work.

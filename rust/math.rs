@@ -46,26 +46,95 @@ pub fn wrapped_diff(a: Real, b: Real, period: Option<Real>) -> Real {
 /// to the standard library (|x| > 2^19 pi/2, never the case for wrapped w).
 #[inline]
 pub fn sin_cos(x: Real) -> (Real, Real) {
+    // Also catches NaN, which fails every comparison.
+    if !in_fast_domain(x) {
+        return x.sin_cos();
+    }
+    sin_cos_reduced(x)
+}
+
+/// Whether [`sin_cos_reduced`] applies: not NaN and |x| <= 823549.6 (about 2^19 pi/2).
+#[inline(always)]
+fn in_fast_domain(x: Real) -> bool {
+    x.abs() <= 823_549.6
+}
+
+/// The branchless body of [`sin_cos`] for arguments in its fast domain (so the compiler can
+/// vectorise it across lanes).
+#[inline(always)]
+fn sin_cos_reduced(x: Real) -> (Real, Real) {
     const INV_PIO2: f64 = f64::from_bits(0x3FE4_5F30_6DC9_C883);
     const PIO2_1: f64 = f64::from_bits(0x3FF9_21FB_5440_0000);
     const PIO2_1T: f64 = f64::from_bits(0x3DD0_B461_1A62_6331);
-    // Also catches NaN, which fails every comparison.
-    if x.is_nan() || x.abs() > 823_549.6 {
-        return x.sin_cos();
-    }
-    // Round to nearest by the 1.5 * 2^52 trick: `round` is a libm call without SSE4.1.
+    // Round to nearest by the 1.5 * 2^52 trick: `round` is a libm call without SSE4.1. The
+    // low bits of the shifted value are n in two's complement, so the quadrant needs no
+    // float-to-integer conversion.
     const SHIFTER: f64 = 6_755_399_441_055_744.0;
-    let n = (x * INV_PIO2 + SHIFTER) - SHIFTER;
+    let shifted = x * INV_PIO2 + SHIFTER;
+    let n = shifted - SHIFTER;
     // PIO2_1 has 33 significant bits, so n * PIO2_1 is exact for |n| < 2^20.
     let r = (x - n * PIO2_1) - n * PIO2_1T;
     let (s, c) = kernel_sin_cos(r);
     // Quadrant q: (s, c), (c, -s), (-s, -c), (-c, s). Without branches or a jump table,
     // which robots in different quadrants would make the predictor miss.
-    let q = n as i64 as u64;
+    let q = shifted.to_bits();
     let odd = q & 1 != 0;
     let (a, b) = (if odd { c } else { s }, if odd { -s } else { c });
     let flip = (q & 2) << 62;
     (f64::from_bits(a.to_bits() ^ flip), f64::from_bits(b.to_bits() ^ flip))
+}
+
+/// Values per block of the vectorised functions ([`sin_cos_lanes`], `Path::eval_lanes`).
+pub const LANES: usize = 8;
+
+/// Defines `fn name(args) -> ret { body }` whose body is compiled twice, for AVX2 and for the
+/// baseline target, and picks the AVX2 copy at run time where the CPU has it: loops over
+/// [`LANES`] values in the body then vectorise 4 wide instead of 2. Both copies give the same
+/// results: Rust never fuses a multiply and an add, and every lane runs the same operations.
+#[macro_export]
+macro_rules! vectorized_fn {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty $body:block) => {
+        $(#[$m])*
+        $vis fn $name($($arg: $ty),*) -> $ret {
+            #[inline(always)]
+            fn body($($arg: $ty),*) -> $ret $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                fn avx2($($arg: $ty),*) -> $ret {
+                    body($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU supports AVX2 (checked just above).
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            body($($arg),*)
+        }
+    };
+}
+
+/// [`sin_cos`] of `LANES` values at once, bit-identical to calling it on each; written to be
+/// vectorised when inlined into a [`vectorized_fn!`] body (see [`sin_cos_lanes`]).
+#[inline(always)]
+pub fn sin_cos_lanes_inline(x: &[Real; LANES]) -> ([Real; LANES], [Real; LANES]) {
+    let (mut s, mut c) = ([0.0; LANES], [0.0; LANES]);
+    for i in 0..LANES {
+        (s[i], c[i]) = sin_cos_reduced(x[i]);
+    }
+    for i in 0..LANES {
+        if !in_fast_domain(x[i]) {
+            (s[i], c[i]) = x[i].sin_cos();
+        }
+    }
+    (s, c)
+}
+
+crate::vectorized_fn! {
+    /// [`sin_cos`] of `LANES` values at once, vectorised, bit-identical to calling it on each.
+    pub fn sin_cos_lanes(x: &[Real; LANES]) -> ([Real; LANES], [Real; LANES]) {
+        sin_cos_lanes_inline(x)
+    }
 }
 
 /// sin and cos on [-pi/4, pi/4] (FreeBSD msun `__kernel_sin`, `__kernel_cos` polynomials,
@@ -119,6 +188,32 @@ pub fn gaussian(seed: u64, step: u64, robot: u64, channel: u64) -> f64 {
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+
+    #[test]
+    fn sin_cos_lanes_equal_sin_cos_bit_for_bit() {
+        let mut seed = 0x1234_5678_u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let specials = [0.0, -0.0, f64::NAN, f64::INFINITY, -1e9, 823_549.6, 823_549.7, 1e-300];
+        for block in 0..2000 {
+            let mut x = [0.0; LANES];
+            for (j, v) in x.iter_mut().enumerate() {
+                *v = match (block + j) % 5 {
+                    0 => (next() - 0.5) * 8.0,
+                    1 => (next() - 0.5) * 2e3,
+                    2 => specials[(block + j) % specials.len()],
+                    _ => (next() - 0.5) * std::f64::consts::TAU,
+                };
+            }
+            let (s, c) = sin_cos_lanes(&x);
+            for j in 0..LANES {
+                let (es, ec) = sin_cos(x[j]);
+                assert_eq!((s[j].to_bits(), c[j].to_bits()), (es.to_bits(), ec.to_bits()), "x = {}", x[j]);
+            }
+        }
+    }
 
     #[test]
     fn sin_cos_within_two_ulp_of_libm() {

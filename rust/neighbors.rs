@@ -2,6 +2,7 @@
 
 use crate::math::{wrapped_diff, Real};
 use crate::repulsion::Repulsion;
+use rayon::prelude::*;
 
 /// The direction of the push robot k gives robot i: sign(w_i - w_k), with the reference's
 /// tie-break for equal w (-1 for the lower index, +1 otherwise).
@@ -49,6 +50,8 @@ pub const BRUTE_FORCE_MAX: usize = 32;
 pub struct Neighborhood {
     order: Vec<usize>,
     rank: Vec<usize>,
+    /// Room for the rotated order.
+    scratch: Vec<usize>,
     sorted: bool,
     /// Small platoons: every sum, computed in `prepare` pair by pair.
     sums: Vec<Real>,
@@ -56,8 +59,9 @@ pub struct Neighborhood {
 
 impl Neighborhood {
     /// Sorts the robots by w (repairing the previous order) when the platoon is large enough
-    /// for the sorted walk to pay.
-    pub fn prepare(&mut self, w: &[Real], period: Option<Real>, rep: &Repulsion) {
+    /// for the sorted walk to pay; with `parallel`, on the current rayon pool (the order is the
+    /// same either way: the unique one by w, ties by index).
+    pub fn prepare(&mut self, w: &[Real], period: Option<Real>, rep: &Repulsion, parallel: bool) {
         let n = w.len();
         self.sorted = n > BRUTE_FORCE_MAX && period.is_none_or(|p| 2.0 * rep.big_r < p);
         if !self.sorted {
@@ -78,10 +82,8 @@ impl Neighborhood {
             }
             return;
         }
-        sort_by_w(w, &mut self.order, period.is_some());
-        self.rank.resize(n, 0);
-        for (p, &i) in self.order.iter().enumerate() {
-            self.rank[i] = p;
+        if !repair(w, &mut self.order, &mut self.rank, &mut self.scratch, period.is_some(), parallel) {
+            full_sort(w, &mut self.order, &mut self.rank);
         }
     }
 
@@ -157,47 +159,115 @@ pub fn repulsion_sums_sorted(
     hood: &mut Neighborhood,
     mu: &mut [Real],
 ) {
-    hood.prepare(w, period, rep);
+    hood.prepare(w, period, rep, false);
     for (i, m) in mu.iter_mut().enumerate() {
         *m = hood.sum(i, w, period, rep);
     }
 }
 
-/// Sorts `order` (robot indices) by w, ties by index; repairs a nearly sorted order in O(N).
-///
-/// On a closed path robots crossing the seam at +-period/2 jump from one end of the order to
-/// the other; the previous order is first rotated to start at the smallest w, which undoes
-/// that jump, so the insertion sort only sees local swaps.
-fn sort_by_w(w: &[Real], order: &mut Vec<usize>, circular: bool) {
+/// Whether robot `a` sorts before robot `b`: by w, ties by index.
+#[inline(always)]
+fn before(w: &[Real], a: usize, b: usize) -> bool {
+    w[a] < w[b] || (w[a] == w[b] && a < b)
+}
+
+/// Sorts every robot by w, ties by index, and rebuilds the rank table.
+fn full_sort(w: &[Real], order: &mut Vec<usize>, rank: &mut Vec<usize>) {
     let n = w.len();
-    let less = |a: usize, b: usize| w[a] < w[b] || (w[a] == w[b] && a < b);
-    let full =
-        |order: &mut Vec<usize>| order.sort_unstable_by(|&a, &b| w[a].total_cmp(&w[b]).then(a.cmp(&b)));
-    if order.len() != n {
-        *order = (0..n).collect();
-        full(order);
-        return;
-    }
-    if circular && n > 1 {
-        let start = (0..n).min_by(|&a, &b| w[order[a]].total_cmp(&w[order[b]]).then(order[a].cmp(&order[b])));
-        order.rotate_left(start.unwrap_or(0));
-    }
-    // Insertion sort with a budget: a formed platoon needs a few swaps per step at most.
-    let budget = 4 * n;
-    let mut moves = 0usize;
-    for j in 1..n {
-        let mut m = j;
-        while m > 0 && less(order[m], order[m - 1]) {
-            order.swap(m, m - 1);
-            m -= 1;
-            moves += 1;
-        }
-        if moves > budget {
-            full(order);
-            return;
-        }
+    order.clear();
+    order.extend(0..n);
+    order.sort_unstable_by(|&a, &b| w[a].total_cmp(&w[b]).then(a.cmp(&b)));
+    rank.resize(n, 0);
+    for (p, &i) in order.iter().enumerate() {
+        rank[i] = p;
     }
 }
+
+/// Repairs the previous `order` (and its `rank` table) into the sorted order of `w`, in time
+/// proportional to N for the scans (parallel with `parallel`) plus the robots out of place
+/// (serial); returns `false` when the order is too scrambled (or missing) to be worth it.
+///
+/// On a closed path robots crossing the seam at +-period/2 jump from one end of the order to
+/// the other; the order is first rotated to start at the smallest w, which undoes that jump,
+/// so what is left are local swaps: found by a scan of adjacent pairs, then fixed by insertion
+/// from each out-of-place position only.
+fn repair(
+    w: &[Real],
+    order: &mut Vec<usize>,
+    rank: &mut [usize],
+    scratch: &mut Vec<usize>,
+    circular: bool,
+    parallel: bool,
+) -> bool {
+    let n = w.len();
+    if order.len() != n || rank.len() != n {
+        return false;
+    }
+    if circular && n > 1 {
+        let least = |a: usize, b: usize| if before(w, order[b], order[a]) { b } else { a };
+        let start = if parallel {
+            (0..n).into_par_iter().with_min_len(PAR_SCAN).reduce(|| 0, least)
+        } else {
+            (0..n).fold(0, least)
+        };
+        if start != 0 {
+            if parallel {
+                scratch.resize(n, 0);
+                let src = &*order;
+                scratch
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(PAR_SCAN)
+                    .for_each(|(p, o)| *o = src[(p + start) % n]);
+                std::mem::swap(order, scratch);
+                rank.par_iter_mut().with_min_len(PAR_SCAN).for_each(|r| *r = (*r + n - start) % n);
+            } else {
+                order.rotate_left(start);
+                rank.iter_mut().for_each(|r| *r = (*r + n - start) % n);
+            }
+        }
+    }
+    // Positions whose robot sorts before its predecessor's.
+    let out_of_place = |m: &usize| before(w, order[*m], order[*m - 1]);
+    let bad: Vec<usize> = if parallel {
+        (1..n).into_par_iter().with_min_len(PAR_SCAN).filter(out_of_place).collect()
+    } else {
+        (1..n).filter(out_of_place).collect()
+    };
+    // Insertion sort visiting only what can have changed: after a position whose robot moved,
+    // the next one (its predecessor changed); otherwise the next out-of-place one.
+    let budget = 4 * n;
+    let mut moves = 0usize;
+    let mut next = 0usize;
+    for &m in &bad {
+        if m < next {
+            continue;
+        }
+        let mut j = m;
+        while j < n {
+            let mut k = j;
+            while k > 0 && before(w, order[k], order[k - 1]) {
+                order.swap(k, k - 1);
+                rank[order[k]] = k;
+                rank[order[k - 1]] = k - 1;
+                k -= 1;
+                moves += 1;
+            }
+            if moves > budget {
+                return false;
+            }
+            j += 1;
+            if k == j - 1 {
+                break;
+            }
+        }
+        next = j;
+    }
+    true
+}
+
+/// Robots per parallel task of the order scans.
+const PAR_SCAN: usize = 8192;
 
 #[cfg(test)]
 mod tests {

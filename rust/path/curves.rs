@@ -1,7 +1,7 @@
 //! The built-in curves.
 
 use super::Path;
-use crate::math::{sin_cos, Real, Vector};
+use crate::math::{sin_cos, sin_cos_lanes_inline, Real, Vector, LANES};
 use std::f64::consts::TAU;
 
 /// Circle of `radius` around `center`: f = c + r (cos w, sin w). Closed, period 2 pi.
@@ -20,8 +20,38 @@ impl Path<2> for Circle {
         let r = self.radius;
         (self.center + Vector::<2>::new(r * c, r * s), Vector::<2>::new(-r * s, r * c))
     }
+    #[inline]
+    fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
+        circle_lanes(self, w)
+    }
     fn period(&self) -> Option<Real> {
         Some(TAU)
+    }
+}
+
+crate::vectorized_fn! {
+    /// [`Circle`]'s `eval_lanes`.
+    fn circle_lanes(p: &Circle, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
+        let (s, c) = sin_cos_lanes_inline(w);
+        let r = p.radius;
+        let (mut f, mut df) = ([Vector::<2>::zeros(); LANES], [Vector::<2>::zeros(); LANES]);
+        for i in 0..LANES {
+            f[i] = p.center + Vector::<2>::new(r * c[i], r * s[i]);
+            df[i] = Vector::<2>::new(-r * s[i], r * c[i]);
+        }
+        (f, df)
+    }
+}
+
+crate::vectorized_fn! {
+    /// [`FigureEight`]'s `eval_lanes`.
+    fn figure_eight_lanes(p: &FigureEight, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
+        let (s, c) = sin_cos_lanes_inline(w);
+        let (mut f, mut df) = ([Vector::<2>::zeros(); LANES], [Vector::<2>::zeros(); LANES]);
+        for i in 0..LANES {
+            (f[i], df[i]) = p.at_sin_cos(s[i], c[i]);
+        }
+        (f, df)
     }
 }
 
@@ -62,10 +92,10 @@ pub struct FigureEight {
     pub b: Real,
 }
 
-impl Path<2> for FigureEight {
+impl FigureEight {
+    /// f and f' from sin w and cos w.
     #[inline(always)]
-    fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
-        let (s, c) = sin_cos(w);
+    fn at_sin_cos(&self, s: Real, c: Real) -> (Vector<2>, Vector<2>) {
         let (a, b) = (self.a, self.b);
         let g = 1.0 + b * s * s;
         let dg = 2.0 * b * s * c;
@@ -76,6 +106,18 @@ impl Path<2> for FigureEight {
         let cos2w = c * c - s * s;
         let df = Vector::<2>::new((-s * g - c * dg) * ainv2, (cos2w * g - s * c * dg) * ainv2);
         (self.center + f, df)
+    }
+}
+
+impl Path<2> for FigureEight {
+    #[inline(always)]
+    fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
+        let (s, c) = sin_cos(w);
+        self.at_sin_cos(s, c)
+    }
+    #[inline]
+    fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
+        figure_eight_lanes(self, w)
     }
     fn period(&self) -> Option<Real> {
         Some(TAU)

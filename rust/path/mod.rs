@@ -6,7 +6,7 @@ pub mod expr;
 pub mod expression;
 pub mod spec;
 
-use crate::math::{Real, Vector};
+use crate::math::{Real, Vector, LANES};
 use std::any::Any;
 use std::sync::Arc;
 
@@ -24,6 +24,17 @@ pub trait Path<const D: usize>: Send + Sync + std::fmt::Debug + Any {
 
     /// The period in w of a closed path, `None` for an open one.
     fn period(&self) -> Option<Real>;
+
+    /// [`Path::eval`] at [`LANES`] values of w, each result bit-identical to `eval`'s; curves
+    /// override it with code that vectorises (one call per block for a `dyn Path`).
+    #[inline]
+    fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<D>; LANES], [Vector<D>; LANES]) {
+        let (mut f, mut df) = ([Vector::<D>::zeros(); LANES], [Vector::<D>::zeros(); LANES]);
+        for i in 0..LANES {
+            (f[i], df[i]) = self.eval(w[i]);
+        }
+        (f, df)
+    }
 
     /// Position f(w).
     fn position(&self, w: Real) -> Vector<D> {

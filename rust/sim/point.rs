@@ -147,6 +147,8 @@ pub struct PointSim<const D: usize> {
     vel: Velocities<D>,
     vel_valid: bool,
     rk4: Rk4Scratch<D>,
+    /// The next state of a fused Euler step (large platoons), swapped with the state.
+    next: (Vec<Vector<D>>, Vec<Real>),
     parallel: bool,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
@@ -208,6 +210,7 @@ where
             vel: Velocities::new(n),
             vel_valid: false,
             rk4: if spec.integrator == Integrator::Rk4 { Rk4Scratch::new(n) } else { Rk4Scratch::default() },
+            next: (Vec::new(), Vec::new()),
             parallel: n >= PARALLEL_MIN_ROBOTS && spec.threads != Some(1),
             pool: match spec.threads {
                 Some(0) => {
@@ -354,6 +357,33 @@ where
             return self.advance_small(path, steps, every, frames);
         }
         for _ in 0..steps {
+            if self.integrator == Integrator::Euler && self.step % every != 0 {
+                // Not recorded: one pass straight to the next state.
+                let (xn, wn) = &mut self.next;
+                xn.resize(self.state.x.len(), Vector::<D>::zeros());
+                wn.resize(self.state.w.len(), 0.0);
+                let s = &self.state;
+                let ok = self.field.euler_into(
+                    path,
+                    &s.x,
+                    &s.w,
+                    s.target.w_star,
+                    self.dt,
+                    &mut self.vel.hood,
+                    xn,
+                    wn,
+                    self.parallel,
+                );
+                std::mem::swap(&mut self.state.x, xn);
+                std::mem::swap(&mut self.state.w, wn);
+                self.state.target.w_star = self.state.target.advanced(self.dt);
+                self.vel_valid = false;
+                self.step += 1;
+                if !ok {
+                    return Err(self.non_finite());
+                }
+                continue;
+            }
             if !self.vel_valid {
                 let s = &self.state;
                 self.field.velocities_with(path, &s.x, &s.w, s.target.w_star, &mut self.vel, self.parallel);
@@ -841,6 +871,62 @@ mod tests {
                     assert!(fused.repulsion.iter().any(|&r| r != 0.0) || n == 1);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn fused_large_steps_equal_recorded_steps_bit_for_bit() {
+        // Recorded steps go through the velocity arrays, the others through one fused pass.
+        let n = PARALLEL_MIN_ROBOTS + 500;
+        let gap = 2.0 * PI / n as f64;
+        let w0: Vec<f64> =
+            (0..n).map(|i| -PI + gap * i as f64 + 0.4 * gap * ((i * 7919) % 13) as f64 / 13.0).collect();
+        let x0: Vec<f64> = w0.iter().flat_map(|w| [2.1 * w.cos(), 1.9 * w.sin()]).collect();
+        let mut s = spec(circle(2.0), x0, w0, Integrator::Euler);
+        (s.d_opt, s.r, s.r_top, s.big_r) = (0.9 * gap, 0.5 * gap, 0.1 * gap, 1.35 * gap);
+        let last = |every: u64, threads: Option<usize>| {
+            let mut sim = PointSimSpec { threads, ..s.clone() }.build().unwrap();
+            let mut frames = sim.frames(64);
+            sim.advance(60, every, &mut frames).unwrap();
+            let mut end = sim.frames(1);
+            sim.snapshot(&mut end);
+            end
+        };
+        let reference = last(1, Some(1));
+        for (every, threads) in [(7, Some(1)), (60, Some(1)), (1, Some(2)), (60, Some(2)), (13, None)] {
+            assert_eq!(last(every, threads), reference, "every {every}, threads {threads:?}");
+        }
+    }
+
+    /// Timing aid for large platoons (`cargo test --release large_step_timing -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn large_step_timing() {
+        let n: usize = std::env::var("PLATOON_N").map(|v| v.parse().unwrap()).unwrap_or(10_000);
+        let threads: usize = std::env::var("PLATOON_THREADS").map(|v| v.parse().unwrap()).unwrap_or(1);
+        let gap = 2.0 * PI / n as f64;
+        for path in [circle(2.0), PathSpec::Lissajous { center: [0.0, 0.0], a: 2.0, b: 0.5 }.build().unwrap()]
+        {
+            let w0: Vec<f64> = (0..n).map(|i| -PI + gap * i as f64).collect();
+            let mut x0 = vec![0.0; 2 * n];
+            path.eval_many(&w0, &mut x0, &mut vec![0.0; 2 * n]);
+            let mut s = spec(path, x0, w0, Integrator::Euler);
+            (s.d_opt, s.r, s.r_top, s.big_r, s.d, s.kw, s.k, s.dt) =
+                (0.9 * gap, 0.5 * gap, 0.1 * gap, 1.35 * gap, (0.9 * gap).min(1.0), 0.8, vec![1.5], 0.05);
+            s.threads = Some(threads);
+            let steps = (20_000_000 / n).max(10) as u64;
+            let mut best = f64::INFINITY;
+            for _ in 0..3 {
+                let mut sim = s.build().unwrap();
+                let mut frames = sim.frames(1);
+                let t = std::time::Instant::now();
+                sim.advance(steps, steps, &mut frames).unwrap();
+                best = best.min(t.elapsed().as_secs_f64());
+            }
+            println!(
+                "N = {n}, {threads} thread(s): {:.1} ns per robot-step",
+                best / (n as f64 * steps as f64) * 1e9
+            );
         }
     }
 

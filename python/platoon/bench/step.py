@@ -44,13 +44,31 @@ def best(fn, repeat: int) -> float:
     return min(times)
 
 
+def core_rate(sc: platoon.Scenario, steps: int, threads: int, repeat: int) -> float:
+    """Robot-steps per second of the core stepping a built simulation (as the NumPy baseline
+    steps a built platoon: setup excluded), one recorded row per call."""
+    from platoon.simulate import _build
+
+    def run() -> None:
+        sim = _build(sc, sc.integrator, threads)
+        t = time.perf_counter()
+        sim.advance(steps, steps)
+        times.append(time.perf_counter() - t)
+
+    times: list[float] = []
+    run()  # warm up
+    times.clear()
+    for _ in range(repeat):
+        run()
+    return sc.n_robots * steps / min(times)
+
+
 def bench(n: int, kind: str, steps: int, repeat: int) -> tuple[float, float, float]:
     """(core serial, core 2 threads, numpy) robot-steps per second for one size."""
     sc = scenario(n, kind, steps)
     x0, w0 = sc.initial_state
-    platoon.simulate(sc, threads=1, progress=False)  # warm up
-    t1 = best(lambda: platoon.simulate(sc, progress=False, threads=1), repeat)
-    t2 = best(lambda: platoon.simulate(sc, progress=False, threads=2), repeat)
+    t1 = core_rate(sc, steps, 1, repeat)
+    t2 = core_rate(sc, steps, 2, repeat)
     s = sc.spacing
     ref = NumpyPlatoon(
         path=circle(2.0) if kind == "circle" else figure_eight(2.0, 0.5),
@@ -59,7 +77,7 @@ def bench(n: int, kind: str, steps: int, repeat: int) -> tuple[float, float, flo
     )  # fmt: skip
     np_steps = max(1, min(steps, 2_000_000 // (n * 40) + 1))
     t_np = best(lambda: ref.run(x0.copy(), w0.copy(), 0.0, np_steps), repeat)
-    return n * steps / t1, n * steps / t2, n * np_steps / t_np
+    return t1, t2, n * np_steps / t_np
 
 
 def main() -> None:
@@ -76,7 +94,7 @@ def main() -> None:
     print("{:10s} {:>8s} {:>14s} {:>15s} {:>10s} {:>9s} {:>6s}".format(*head))
     for kind in ("circle", "lissajous"):
         for n in sizes:
-            steps = max(10, min(20_000, 2_000_000 // n))
+            steps = max(20, min(20_000, 4_000_000 // n))
             one, two, ref = bench(n, kind, steps, 3 if n < 100_000 else 2)
             print(
                 f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}"
