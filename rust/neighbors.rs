@@ -1,7 +1,7 @@
 //! Neighbour sums mu_i = sum_k alpha(|w_ik|) sign(w_ik) over the w-neighbourhood of each robot.
 
 use crate::math::{wrapped_diff, Real};
-use crate::repulsion::Repulsion;
+use crate::repulsion::{Repulsion, RepulsionKind};
 use rayon::prelude::*;
 
 /// The direction of the push robot k gives robot i: sign(w_i - w_k), with the reference's
@@ -89,59 +89,78 @@ impl Neighborhood {
 
     /// mu_i of robot `i`: the sum over robots within R, walking the sorted order both ways
     /// (or all pairs for small platoons). Requires [`Neighborhood::prepare`] on the same `w`.
-    #[inline]
+    #[inline(always)]
     pub fn sum(&self, i: usize, w: &[Real], period: Option<Real>, rep: &Repulsion) -> Real {
+        if !self.sorted {
+            return self.sums[i];
+        }
+        // One copy of the walk per alpha function, without a match per neighbour.
+        match rep.kind {
+            RepulsionKind::Bounded => self.walk(i, w, period, rep.big_r, |s| rep.alpha_bounded(s)),
+            RepulsionKind::Paper => self.walk(i, w, period, rep.big_r, |s| rep.alpha_paper(s)),
+        }
+    }
+
+    /// The sorted walk of [`Neighborhood::sum`] with `alpha` on [0, R].
+    #[inline(always)]
+    fn walk(
+        &self,
+        i: usize,
+        w: &[Real],
+        period: Option<Real>,
+        big_r: Real,
+        alpha: impl Fn(Real) -> Real,
+    ) -> Real {
+        let n = w.len();
+        let order = &self.order[..n];
+        let p = self.rank[i];
         let wi = w[i];
+        let (closed, per) = (period.is_some(), period.unwrap_or(0.0));
         let term = |k: usize, d: Real| {
-            let a = rep.alpha(d.abs());
+            let a = alpha(d.abs());
             if a != 0.0 {
                 a * direction(d, i, k)
             } else {
                 0.0
             }
         };
-        if !self.sorted {
-            return self.sums[i];
-        }
-        let n = w.len();
-        let p = self.rank[i];
-        let big_r = rep.big_r;
-        let per = period.unwrap_or(0.0);
-        let closed = period.is_some();
         let mut sum = 0.0;
         // Behind, then ahead, around the seam on a closed path (2R < period: no robot twice).
         // The walk's distance is the wrapped difference itself, to the bit: w_i - w_k
         // (+ period past the seam) is what `wrap` computes for differences within R.
-        let mut q = p;
-        for _ in 1..n {
-            let seam = if q == 0 {
+        let (mut q, mut off) = (p, 0.0);
+        loop {
+            if q == 0 {
                 if !closed {
                     break;
                 }
-                q = n;
-                per
-            } else {
-                0.0
-            };
+                (q, off) = (n, per);
+            }
             q -= 1;
-            let k = self.order[q];
-            let d = wi - w[k] + if seam != 0.0 || q > p { per } else { 0.0 };
+            if q == p {
+                break;
+            }
+            let k = order[q];
+            let d = wi - w[k] + off;
             if d > big_r {
                 break;
             }
             sum += term(k, d);
         }
-        let mut q = p;
-        for _ in 1..n {
+        let (mut q, mut off) = (p, 0.0);
+        loop {
             q += 1;
             if q == n {
                 if !closed {
                     break;
                 }
-                q = 0;
+                (q, off) = (0, per);
             }
-            let k = self.order[q];
-            let ahead = w[k] - wi + if q < p { per } else { 0.0 };
+            if q == p {
+                break;
+            }
+            let k = order[q];
+            let ahead = w[k] - wi + off;
             if ahead > big_r {
                 break;
             }

@@ -66,25 +66,35 @@ impl Repulsion {
     /// alpha(s) for a distance s >= 0 in w.
     #[inline]
     pub fn alpha(&self, s: Real) -> Real {
+        match self.kind {
+            RepulsionKind::Bounded => self.alpha_bounded(s),
+            RepulsionKind::Paper => self.alpha_paper(s),
+        }
+    }
+
+    /// [`Repulsion::alpha`] of the bounded form.
+    #[inline(always)]
+    pub fn alpha_bounded(&self, s: Real) -> Real {
         let (r, big_r) = (self.r, self.big_r);
         if s > big_r {
-            return 0.0;
+            0.0
+        } else if s <= r {
+            1.0
+        } else {
+            (big_r - s) / ((s - self.r_top) * (big_r - r)) * (r - self.r_top)
         }
-        match self.kind {
-            RepulsionKind::Bounded => {
-                if s <= r {
-                    1.0
-                } else {
-                    (big_r - s) / ((s - self.r_top) * (big_r - r)) * (r - self.r_top)
-                }
-            }
-            RepulsionKind::Paper => {
-                if s <= r {
-                    self.alpha_max
-                } else {
-                    (1.0 / (s - r) - 1.0 / (big_r - r)).min(self.alpha_max)
-                }
-            }
+    }
+
+    /// [`Repulsion::alpha`] of the paper's form.
+    #[inline(always)]
+    pub fn alpha_paper(&self, s: Real) -> Real {
+        let (r, big_r) = (self.r, self.big_r);
+        if s > big_r {
+            0.0
+        } else if s <= r {
+            self.alpha_max
+        } else {
+            (1.0 / (s - r) - 1.0 / (big_r - r)).min(self.alpha_max)
         }
     }
 
