@@ -229,8 +229,8 @@ impl Sweep<'_> {
             }
             return;
         }
-        // Passes of growing radius: near pieces first, so that far ones are found hidden.
-        let radii = [self.range / 16.0, self.range / 4.0, self.range];
+        // Passes of doubling radius: near pieces first, so that far ones are found hidden.
+        let radii = [1.0 / 32.0, 1.0 / 16.0, 1.0 / 8.0, 1.0 / 4.0, 1.0 / 2.0, 1.0].map(|f| f * self.range);
         let mut inner = -1.0;
         for outer in radii {
             bvh.traverse(|node| {

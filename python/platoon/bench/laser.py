@@ -158,6 +158,27 @@ def measure(
     }
 
 
+def robot_steps(obstacles: list[dict[str, Any]], poses: np.ndarray, threads: int, steps: int) -> float:
+    """Seconds per whole robot-mode step (laser scans of every robot, the DGVF planner, the
+    controllers, motion with stall checks, collisions) on the scene, robots heading for a
+    circle of 6 m radius."""
+    x0 = np.ascontiguousarray(poses[:, :2])
+    w0 = np.arctan2(x0[:, 1], x0[:, 0])
+    gap = 2 * np.pi / max(len(poses), 3)
+    planner = _core.Simulation(
+        _core.Path({"type": "circle", "radius": 6.0}), x0, w0, w_star0=0.0, dt=0.1,
+        integrator="euler", k=np.array([1.0]), speed=0.2, kw=1.0, D=1.0, C=None,
+        d_opt=0.9 * gap, repulsion="bounded", r=0.5 * gap, r_top=0.1 * gap, R=1.35 * gap,
+        alpha_max=10.0, threads=1,
+    )  # fmt: skip
+    sim = _core.RobotSimulation(
+        planner, np.ascontiguousarray(poses), obstacles=obstacles, body=BODY, laser=LASER,
+        controller="turn_then_go", threads=threads,
+    )  # fmt: skip
+    sim.advance(2, steps)  # warm up
+    return best(lambda: sim.advance(steps, steps), budget=0.6, max_reps=20) / steps
+
+
 def row(label: str, n: int, m: int, r: dict[str, float]) -> None:
     """One table line."""
     print(
@@ -202,6 +223,25 @@ def main() -> None:
     else:
         obstacles, poses = cave
         row("(b) cave", len(poses), len(obstacles), measure(obstacles, poses, np_budget=0.0))
+
+    print()
+    print("whole robot-mode steps (scans + planner + controllers + motion + collisions), rays per")
+    print("second counting every beam of every robot each step; NumPy: its scans alone")
+    print("{:28s} {:>4s} {:>9s} {:>12s} {:>12s} {:>12s} {:>8s} {:>8s}".format(*head[:-1]))
+    scenes = [("(a) room: walls + 5 boxes", *room_scene(n)) for n in (1, 3, 10, 50)]
+    if cave is not None:
+        scenes.append(("(b) cave", *cave))
+    for label, obstacles, poses in scenes:
+        rays = len(poses) * LASER["samples"]
+        one = rays / robot_steps(obstacles, poses, 1, 10)
+        two = rays / robot_steps(obstacles, poses, 2, 10)
+        boxes = boxes_from_dicts(obstacles)
+        t_np = best(lambda: numpy_scan(poses, boxes, RADIUS, **LASER), budget=0.0, max_reps=3)
+        ref = rays / t_np
+        print(
+            f"{label:28s} {len(poses):4d} {len(obstacles):9d} {one:12.3e} {two:12.3e} {ref:12.3e}"
+            f" {one / ref:8.1f} {two / ref:8.1f}"
+        )
 
     print()
     print("cost follows what the beams reach: scene (a), N = 10, with 5,000 tiny boxes (0.02 m)")
