@@ -158,7 +158,9 @@ def measure(
     }
 
 
-def robot_steps(obstacles: list[dict[str, Any]], poses: np.ndarray, threads: int, steps: int) -> float:
+def robot_steps(
+    obstacles: list[dict[str, Any]], poses: np.ndarray, threads: int, steps: int
+) -> float:
     """Seconds per whole robot-mode step (laser scans of every robot, the DGVF planner, the
     controllers, motion with stall checks, collisions) on the scene, robots heading for a
     circle of 6 m radius."""
@@ -236,7 +238,9 @@ def main() -> None:
         one = rays / robot_steps(obstacles, poses, 1, 10)
         two = rays / robot_steps(obstacles, poses, 2, 10)
         boxes = boxes_from_dicts(obstacles)
-        t_np = best(lambda: numpy_scan(poses, boxes, RADIUS, **LASER), budget=0.0, max_reps=3)
+        t_np = best(
+            lambda p=poses, b=boxes: numpy_scan(p, b, RADIUS, **LASER), budget=0.0, max_reps=3
+        )
         ref = rays / t_np
         print(
             f"{label:28s} {len(poses):4d} {len(obstacles):9d} {one:12.3e} {two:12.3e} {ref:12.3e}"
