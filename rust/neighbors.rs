@@ -46,12 +46,16 @@ pub const BRUTE_FORCE_MAX: usize = 32;
 /// The sorted order of w, kept between evaluations so that it can be repaired cheaply, and the
 /// rank of every robot in it. Once prepared, each robot's sum is independent of the others',
 /// so sums can be computed in any order or in parallel with bit-identical results.
+///
+/// On a closed path the order is circular: it starts at position `start` (the smallest w) and
+/// wraps around the end of the array, so robots crossing the seam at +-period/2 only move
+/// `start`, instead of shifting the whole array every step.
 #[derive(Debug, Clone, Default)]
 pub struct Neighborhood {
     order: Vec<usize>,
     rank: Vec<usize>,
-    /// Room for the rotated order.
-    scratch: Vec<usize>,
+    /// Position in `order` of the smallest w (0 on open paths).
+    start: usize,
     sorted: bool,
     /// Small platoons: every sum, computed in `prepare` pair by pair.
     sums: Vec<Real>,
@@ -82,8 +86,12 @@ impl Neighborhood {
             }
             return;
         }
-        if !repair(w, &mut self.order, &mut self.rank, &mut self.scratch, period.is_some(), parallel) {
-            full_sort(w, &mut self.order, &mut self.rank);
+        match repair(w, &mut self.order, &mut self.rank, self.start, period.is_some(), parallel) {
+            Some(start) => self.start = start,
+            None => {
+                full_sort(w, &mut self.order, &mut self.rank);
+                self.start = 0;
+            }
         }
     }
 
@@ -124,19 +132,20 @@ impl Neighborhood {
                 0.0
             }
         };
+        let start = self.start;
         let mut sum = 0.0;
         // Behind, then ahead, around the seam on a closed path (2R < period: no robot twice).
         // The walk's distance is the wrapped difference itself, to the bit: w_i - w_k
-        // (+ period past the seam) is what `wrap` computes for differences within R.
+        // (+ period past the seam, at `start`) is what `wrap` computes within R.
         let (mut q, mut off) = (p, 0.0);
         loop {
-            if q == 0 {
+            if q == start {
                 if !closed {
                     break;
                 }
-                (q, off) = (n, per);
+                off = per;
             }
-            q -= 1;
+            q = if q == 0 { n - 1 } else { q - 1 };
             if q == p {
                 break;
             }
@@ -149,12 +158,12 @@ impl Neighborhood {
         }
         let (mut q, mut off) = (p, 0.0);
         loop {
-            q += 1;
-            if q == n {
+            q = if q + 1 == n { 0 } else { q + 1 };
+            if q == start {
                 if !closed {
                     break;
                 }
-                (q, off) = (0, per);
+                off = per;
             }
             if q == p {
                 break;
@@ -202,78 +211,84 @@ fn full_sort(w: &[Real], order: &mut Vec<usize>, rank: &mut Vec<usize>) {
     }
 }
 
-/// Repairs the previous `order` (and its `rank` table) into the sorted order of `w`, in time
-/// proportional to N for the scans (parallel with `parallel`) plus the robots out of place
-/// (serial); returns `false` when the order is too scrambled (or missing) to be worth it.
+/// Repairs the previous `order` (and its `rank` table) into the sorted order of `w`, circular
+/// from the returned start on a closed path, in one scan of adjacent pairs (parallel with
+/// `parallel`) plus work proportional to the robots out of place (serial); `None` when the
+/// order is too scrambled (or missing) to be worth it.
 ///
-/// On a closed path robots crossing the seam at +-period/2 jump from one end of the order to
-/// the other; the order is first rotated to start at the smallest w, which undoes that jump,
-/// so what is left are local swaps: found by a scan of adjacent pairs, then fixed by insertion
-/// from each out-of-place position only.
+/// A circularly sorted order has one descent, at its start (the seam); robots that crossed the
+/// seam only move it. Other descents are robots out of place: they are fixed by insertion in
+/// the circular order from each of them only.
 fn repair(
     w: &[Real],
-    order: &mut Vec<usize>,
+    order: &mut [usize],
     rank: &mut [usize],
-    scratch: &mut Vec<usize>,
+    start: usize,
     circular: bool,
     parallel: bool,
-) -> bool {
+) -> Option<usize> {
     let n = w.len();
-    if order.len() != n || rank.len() != n {
-        return false;
+    if order.len() != n || rank.len() != n || start >= n.max(1) {
+        return None;
     }
-    if circular && n > 1 {
-        let least = |a: usize, b: usize| if before(w, order[b], order[a]) { b } else { a };
-        let start = if parallel {
-            (0..n).into_par_iter().with_min_len(PAR_SCAN).reduce(|| 0, least)
-        } else {
-            (0..n).fold(0, least)
-        };
-        if start != 0 {
-            if parallel {
-                scratch.resize(n, 0);
-                let src = &*order;
-                scratch
-                    .par_iter_mut()
-                    .enumerate()
-                    .with_min_len(PAR_SCAN)
-                    .for_each(|(p, o)| *o = src[(p + start) % n]);
-                std::mem::swap(order, scratch);
-                rank.par_iter_mut().with_min_len(PAR_SCAN).for_each(|r| *r = (*r + n - start) % n);
-            } else {
-                order.rotate_left(start);
-                rank.iter_mut().for_each(|r| *r = (*r + n - start) % n);
-            }
-        }
+    if n < 2 {
+        return Some(0);
     }
-    // Positions whose robot sorts before its predecessor's.
-    let out_of_place = |m: &usize| before(w, order[*m], order[*m - 1]);
-    let bad: Vec<usize> = if parallel {
-        (1..n).into_par_iter().with_min_len(PAR_SCAN).filter(out_of_place).collect()
-    } else {
-        (1..n).filter(out_of_place).collect()
+    // Positions whose robot sorts before its predecessor's (circularly on closed paths).
+    let descends = |m: &usize| {
+        let prev = if *m == 0 { n - 1 } else { *m - 1 };
+        before(w, order[*m], order[prev])
     };
-    // Insertion sort visiting only what can have changed: after a position whose robot moved,
-    // the next one (its predecessor changed); otherwise the next out-of-place one.
+    let first = if circular { 0 } else { 1 };
+    let mut bad: Vec<usize> = if parallel {
+        (first..n).into_par_iter().with_min_len(PAR_SCAN).filter(descends).collect()
+    } else {
+        (first..n).filter(descends).collect()
+    };
+    // The new start: the smallest robot among the descents (the old start when there are
+    // none left, e.g. all robots at one w on an open path, or `n` equal values).
+    let start = if circular {
+        let s = bad.iter().copied().reduce(|a, b| if before(w, order[b], order[a]) { b } else { a });
+        match s {
+            Some(s) => {
+                bad.retain(|&m| m != s);
+                s
+            }
+            None => start,
+        }
+    } else {
+        0
+    };
+    if bad.is_empty() {
+        return Some(start);
+    }
+    // Insertion sort in logical positions (0 at `start`) visiting only what can have changed:
+    // after a position whose robot moved, the next one (its predecessor changed); otherwise
+    // the next out-of-place one.
+    let phys = |l: usize| if l + start >= n { l + start - n } else { l + start };
+    let mut logical: Vec<usize> =
+        bad.iter().map(|&m| if m >= start { m - start } else { m + n - start }).collect();
+    logical.sort_unstable();
     let budget = 4 * n;
     let mut moves = 0usize;
     let mut next = 0usize;
-    for &m in &bad {
+    for &m in &logical {
         if m < next {
             continue;
         }
         let mut j = m;
         while j < n {
             let mut k = j;
-            while k > 0 && before(w, order[k], order[k - 1]) {
-                order.swap(k, k - 1);
-                rank[order[k]] = k;
-                rank[order[k - 1]] = k - 1;
+            while k > 0 && before(w, order[phys(k)], order[phys(k - 1)]) {
+                let (a, b) = (phys(k), phys(k - 1));
+                order.swap(a, b);
+                rank[order[a]] = a;
+                rank[order[b]] = b;
                 k -= 1;
                 moves += 1;
             }
             if moves > budget {
-                return false;
+                return None;
             }
             j += 1;
             if k == j - 1 {
@@ -282,7 +297,7 @@ fn repair(
         }
         next = j;
     }
-    true
+    Some(start)
 }
 
 /// Robots per parallel task of the order scans.
@@ -352,7 +367,40 @@ mod tests {
                 for i in 0..n {
                     assert!((a[i] - b[i]).abs() < 1e-12);
                 }
-                assert!(hood.order.windows(2).all(|p| w[p[0]] <= w[p[1]]));
+                // Sorted, read circularly from its start.
+                let logical: Vec<usize> = (0..n).map(|l| hood.order[(hood.start + l) % n]).collect();
+                assert!(logical.windows(2).all(|p| w[p[0]] <= w[p[1]]));
+                assert!((0..n).all(|q| hood.rank[hood.order[q]] == q));
+            }
+        }
+    }
+
+    #[test]
+    fn repaired_order_follows_a_platoon_across_the_seam() {
+        // A platoon turning both ways, robots crossing the seam every step, a few swapping
+        // places: the repaired circular order gives the brute-force sums each step.
+        let mut seed = 9u64;
+        let rep = Repulsion::new(RepulsionKind::Bounded, 0.02, 0.005, 0.05, 10.0).unwrap();
+        for speed in [0.013, -0.021] {
+            let n = 300;
+            let mut w: Vec<f64> = (0..n).map(|i| -PI + TAU * i as f64 / n as f64).collect();
+            let mut hood = Neighborhood::default();
+            let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+            for step in 0..60 {
+                for (i, wi) in w.iter_mut().enumerate() {
+                    let jitter = if i % 17 == step % 17 { (lcg(&mut seed) - 0.5) * 0.05 } else { 0.0 };
+                    *wi = crate::math::wrap(*wi + speed + jitter, TAU);
+                }
+                repulsion_sums(&w, Some(TAU), &rep, &mut a);
+                hood.prepare(&w, Some(TAU), &rep, step % 2 == 0);
+                for (i, m) in b.iter_mut().enumerate() {
+                    *m = hood.sum(i, &w, Some(TAU), &rep);
+                }
+                for i in 0..n {
+                    assert!((a[i] - b[i]).abs() < 1e-12, "speed {speed} step {step} robot {i}");
+                }
+                let logical: Vec<usize> = (0..n).map(|l| hood.order[(hood.start + l) % n]).collect();
+                assert!(logical.windows(2).all(|p| w[p[0]] <= w[p[1]]), "speed {speed} step {step}");
             }
         }
     }
