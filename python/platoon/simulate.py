@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import math
 import signal
@@ -59,18 +60,21 @@ def spacing_stiffness(scenario: Scenario) -> float:
     if n < 2:
         return 0.0
     c, s = scenario.control, scenario.spacing
-    h = 1e-6 * s.d_opt
-    a = _core.alpha(
-        c.repulsion,
-        np.array([s.d_opt - h, s.d_opt + h]),
-        r=s.r,
-        r_top=s.r_top,
-        R=s.R,
-        alpha_max=c.alpha_max,
-    )
-    slope = abs(a[1] - a[0]) / (2 * h)
+    slope = _alpha_slope(c.repulsion, s.d_opt, s.r, s.r_top, s.R, c.alpha_max)
     m = 2 if n == 2 else 4
     return c.kw * (m * c.D * slope + scenario.coordination_gain)
+
+
+@functools.lru_cache(maxsize=1024)
+def _alpha_slope(
+    kind: str, d_opt: float, r: float, r_top: float, R: float, alpha_max: float
+) -> float:
+    """|alpha'(d_opt)| by central differences (cached: sweeps check many equal spacings)."""
+    h = 1e-6 * d_opt
+    a = _core.alpha(
+        kind, np.array([d_opt - h, d_opt + h]), r=r, r_top=r_top, R=R, alpha_max=alpha_max
+    )
+    return float(abs(a[1] - a[0]) / (2 * h))
 
 
 def check_scenario(scenario: Scenario) -> list[str]:
