@@ -54,24 +54,32 @@ pub(crate) fn atan2_approx(y: f64, x: f64) -> f64 {
     }
 }
 
-/// Entry distance in `[0, max]` of the ray from `o` with inverse direction `inv` into the
-/// closed box `[lo, hi]` (0 from inside; touching counts), by the slab test as the NumPy
-/// baseline computes it. A ray parallel to a slab is inside it for every t or for none.
+/// Entry and exit distances `(t0, t1)` of the ray from `o` with inverse direction `inv`
+/// through the closed box `[lo, hi]`, clipped to `[0, max]`: a hit at `t0` when `t0 <= t1`
+/// (0 from inside; touching counts), by the slab test as the NumPy baseline computes it. A ray
+/// parallel to a slab is inside it for every t or for none.
 #[inline(always)]
-fn slab(o: V2, inv: V2, lo: V2, hi: V2, max: f64) -> Option<f64> {
+fn slab(o: V2, inv: V2, lo: V2, hi: V2, max: f64) -> (f64, f64) {
     let (mut t0, mut t1) = (0.0_f64, max);
     for (lo, hi, o, inv) in [(lo.x, hi.x, o.x, inv.x), (lo.y, hi.y, o.y, inv.y)] {
-        if inv.is_infinite() {
-            if o < lo || o > hi {
-                return None;
+        // Selects, not branches or f64::min/max (NaN-aware, slower): a hit or a miss per
+        // beam is what the predictor cannot guess.
+        let (a, b) = ((lo - o) * inv, (hi - o) * inv);
+        let (near, far) = if a < b { (a, b) } else { (b, a) };
+        let (near, far) = if inv.is_infinite() {
+            let inside = lo <= o && o <= hi;
+            if inside {
+                (f64::NEG_INFINITY, f64::INFINITY)
+            } else {
+                (f64::INFINITY, f64::NEG_INFINITY)
             }
         } else {
-            let (a, b) = ((lo - o) * inv, (hi - o) * inv);
-            t0 = t0.max(a.min(b));
-            t1 = t1.min(a.max(b));
-        }
+            (near, far)
+        };
+        t0 = if near > t0 { near } else { t0 };
+        t1 = if far < t1 { far } else { t1 };
     }
-    (t0 <= t1).then_some(t0)
+    (t0, t1)
 }
 
 /// One scan in progress: the sensor, its beams and their nearest hits so far.
@@ -183,19 +191,30 @@ impl Sweep<'_> {
         let rect = prim.axis_rect();
         for &(k0, k1) in &spans.0[..spans.1] {
             let mut changed = false;
-            for k in k0..=k1 {
-                if self.best[k] < dmin {
-                    continue;
+            match rect {
+                Some((lo, hi)) => {
+                    // Branch-free: the nearer of the slab hit and the best so far.
+                    for k in k0..=k1 {
+                        let (b, h) = (self.best[k], self.hit[k]);
+                        let (t0, t1) = slab(self.o, self.inv[k], lo, hi, b);
+                        let take = (t0 <= t1) & ((t0 < b) | !h);
+                        self.best[k] = if take { t0 } else { b };
+                        self.hit[k] = h | take;
+                        changed |= take;
+                    }
                 }
-                let t = match rect {
-                    Some((lo, hi)) => slab(self.o, self.inv[k], lo, hi, self.best[k]),
-                    None => prim.cast_ray(self.o, self.dirs[k], self.best[k]),
-                };
-                if let Some(t) = t {
-                    if t < self.best[k] || !self.hit[k] {
-                        self.best[k] = t;
-                        self.hit[k] = true;
-                        changed = true;
+                None => {
+                    for k in k0..=k1 {
+                        if self.best[k] < dmin {
+                            continue;
+                        }
+                        if let Some(t) = prim.cast_ray(self.o, self.dirs[k], self.best[k]) {
+                            if t < self.best[k] || !self.hit[k] {
+                                self.best[k] = t;
+                                self.hit[k] = true;
+                                changed = true;
+                            }
+                        }
                     }
                 }
             }
