@@ -95,7 +95,7 @@ def main() -> None:
     for kind in ("circle", "lissajous"):
         for n in sizes:
             steps = max(20, min(20_000, 4_000_000 // n))
-            one, two, ref = bench(n, kind, steps, 3 if n < 100_000 else 2)
+            one, two, ref = bench(n, kind, steps, 5 if n < 1_000_000 else 3)
             print(
                 f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}"
             )
