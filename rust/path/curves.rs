@@ -24,6 +24,17 @@ impl Path<2> for Circle {
     fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
         circle_lanes(self, w)
     }
+    #[inline(always)]
+    fn eval_lanes_inline(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
+        let (s, c) = sin_cos_lanes_inline(w);
+        let r = self.radius;
+        let (mut f, mut df) = ([Vector::<2>::zeros(); LANES], [Vector::<2>::zeros(); LANES]);
+        for i in 0..LANES {
+            f[i] = self.center + Vector::<2>::new(r * c[i], r * s[i]);
+            df[i] = Vector::<2>::new(-r * s[i], r * c[i]);
+        }
+        (f, df)
+    }
     fn period(&self) -> Option<Real> {
         Some(TAU)
     }
@@ -32,26 +43,14 @@ impl Path<2> for Circle {
 crate::vectorized_fn! {
     /// [`Circle`]'s `eval_lanes`.
     fn circle_lanes(p: &Circle, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
-        let (s, c) = sin_cos_lanes_inline(w);
-        let r = p.radius;
-        let (mut f, mut df) = ([Vector::<2>::zeros(); LANES], [Vector::<2>::zeros(); LANES]);
-        for i in 0..LANES {
-            f[i] = p.center + Vector::<2>::new(r * c[i], r * s[i]);
-            df[i] = Vector::<2>::new(-r * s[i], r * c[i]);
-        }
-        (f, df)
+        p.eval_lanes_inline(w)
     }
 }
 
 crate::vectorized_fn! {
     /// [`FigureEight`]'s `eval_lanes`.
     fn figure_eight_lanes(p: &FigureEight, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
-        let (s, c) = sin_cos_lanes_inline(w);
-        let (mut f, mut df) = ([Vector::<2>::zeros(); LANES], [Vector::<2>::zeros(); LANES]);
-        for i in 0..LANES {
-            (f[i], df[i]) = p.at_sin_cos(s[i], c[i]);
-        }
-        (f, df)
+        p.eval_lanes_inline(w)
     }
 }
 
@@ -118,6 +117,15 @@ impl Path<2> for FigureEight {
     #[inline]
     fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
         figure_eight_lanes(self, w)
+    }
+    #[inline(always)]
+    fn eval_lanes_inline(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
+        let (s, c) = sin_cos_lanes_inline(w);
+        let (mut f, mut df) = ([Vector::<2>::zeros(); LANES], [Vector::<2>::zeros(); LANES]);
+        for i in 0..LANES {
+            (f[i], df[i]) = self.at_sin_cos(s[i], c[i]);
+        }
+        (f, df)
     }
     fn period(&self) -> Option<Real> {
         Some(TAU)

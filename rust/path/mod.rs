@@ -29,6 +29,13 @@ pub trait Path<const D: usize>: Send + Sync + std::fmt::Debug + Any {
     /// override it with code that vectorises (one call per block for a `dyn Path`).
     #[inline]
     fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<D>; LANES], [Vector<D>; LANES]) {
+        self.eval_lanes_inline(w)
+    }
+
+    /// The body of [`Path::eval_lanes`], always inlined, for loops that are themselves
+    /// compiled for a wider instruction set (the small-platoon loop).
+    #[inline(always)]
+    fn eval_lanes_inline(&self, w: &[Real; LANES]) -> ([Vector<D>; LANES], [Vector<D>; LANES]) {
         let (mut f, mut df) = ([Vector::<D>::zeros(); LANES], [Vector::<D>::zeros(); LANES]);
         for i in 0..LANES {
             (f[i], df[i]) = self.eval(w[i]);

@@ -3,7 +3,7 @@
 use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
 use crate::integrate::{euler_step, rk4_step, wrap_opt, Integrator, Rk4Scratch, State};
-use crate::math::{wrap, wrapped_diff, Real, Vector};
+use crate::math::{wrap, wrapped_diff, Real, Vector, LANES};
 use crate::neighbors::{direction, BRUTE_FORCE_MAX};
 use crate::path::{AnyPath, Builtin, Dispatch, Path, PathVisitor};
 use crate::repulsion::{Repulsion, RepulsionKind};
@@ -442,19 +442,47 @@ where
         every: u64,
         frames: &mut R,
     ) -> CoreResult<()> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            /// The loop compiled for AVX2, the path evaluated for all robots at once.
+            #[target_feature(enable = "avx2")]
+            fn wide<const D: usize, const M: usize, P: Path<D> + ?Sized, R: Recorder>(
+                sim: &mut PointSim<D>,
+                path: &P,
+                steps: u64,
+                every: u64,
+                frames: &mut R,
+            ) -> CoreResult<()>
+            where
+                Builtin: Dispatch<D>,
+            {
+                sim.fused::<M, true, P, R>(path, steps, every, frames)
+            }
+            if self.state.w.len() <= 4 && std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                return unsafe {
+                    match self.state.w.len() {
+                        1 => wide::<D, 1, P, R>(self, path, steps, every, frames),
+                        2 => wide::<D, 2, P, R>(self, path, steps, every, frames),
+                        3 => wide::<D, 3, P, R>(self, path, steps, every, frames),
+                        _ => wide::<D, 4, P, R>(self, path, steps, every, frames),
+                    }
+                };
+            }
+        }
         match self.state.w.len() {
-            1 => self.fused::<1, P, R>(path, steps, every, frames),
-            2 => self.fused::<2, P, R>(path, steps, every, frames),
-            3 => self.fused::<3, P, R>(path, steps, every, frames),
-            4 => self.fused::<4, P, R>(path, steps, every, frames),
-            _ => self.fused::<BRUTE_FORCE_MAX, P, R>(path, steps, every, frames),
+            1 => self.fused::<1, false, P, R>(path, steps, every, frames),
+            2 => self.fused::<2, false, P, R>(path, steps, every, frames),
+            3 => self.fused::<3, false, P, R>(path, steps, every, frames),
+            4 => self.fused::<4, false, P, R>(path, steps, every, frames),
+            _ => self.fused::<BRUTE_FORCE_MAX, false, P, R>(path, steps, every, frames),
         }
     }
 
     /// [`PointSim::advance_small`] for `M` robots, or any number up to `M` when `M` is
     /// [`BRUTE_FORCE_MAX`].
     #[inline(always)]
-    fn fused<const M: usize, P: Path<D> + ?Sized, R: Recorder>(
+    fn fused<const M: usize, const BLOCK: bool, P: Path<D> + ?Sized, R: Recorder>(
         &mut self,
         path: &P,
         steps: u64,
@@ -494,8 +522,11 @@ where
                     }
                 }
             }
+            // With BLOCK (M <= LANES), the path at every robot in one vectorised evaluation.
+            let (fl, dfl) =
+                if BLOCK { path.eval_lanes_inline(&lanes_from(&w)) } else { ([zero; LANES], [zero; LANES]) };
             for i in 0..n {
-                let (f, df) = path.eval(w[i]);
+                let (f, df) = if BLOCK { (fl[i], dfl[i]) } else { path.eval(w[i]) };
                 let e = x[i] - f;
                 let kphi = g.k.component_mul(&e);
                 ux[i] = df * g.speed - kphi;
@@ -552,6 +583,14 @@ where
         self.ensure_velocities();
         self.record(frames);
     }
+}
+
+/// The first `M` (<= LANES) values as a block, zeros after.
+#[inline(always)]
+fn lanes_from<const M: usize>(w: &[Real; M]) -> [Real; LANES] {
+    let mut out = [0.0; LANES];
+    out[..M.min(LANES)].copy_from_slice(&w[..M.min(LANES)]);
+    out
 }
 
 /// 0 for a finite `v`, NaN otherwise: summed over a state, one test per step for all values.
@@ -947,8 +986,9 @@ mod tests {
                 let reps = 500;
                 for _ in 0..reps {
                     let mut sim = s.build().unwrap();
+                    let every = std::env::var("PLATOON_EVERY").map(|v| v.parse().unwrap()).unwrap_or(1);
                     let mut frames = sim.frames(1000);
-                    sim.advance(1000, 1, &mut frames).unwrap();
+                    sim.advance(1000, every, &mut frames).unwrap();
                 }
                 per = per.min(start.elapsed().as_secs_f64() / reps as f64);
             }
