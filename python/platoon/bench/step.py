@@ -114,6 +114,18 @@ def main() -> None:
         f"core {t * 1e6:.0f} us through platoon.simulate, numpy {t_np * 1e3:.1f} ms, "
         f"ratio {t_np / t:.0f}"
     )
+    from platoon.simulate import _build
+
+    def core_only() -> None:
+        _build(sc, sc.integrator).advance(999, 999, snapshot=True)
+
+    last = sc.with_(record_every=999)
+    t_core = best(core_only, 200)
+    t_last = best(lambda: platoon.simulate(last, progress=False), 200)
+    print(
+        f"  the same, first and last rows only: {t_last * 1e6:.0f} us through platoon.simulate, "
+        f"{t_core * 1e6:.0f} us building and stepping the core simulation alone"
+    )
     bench_batch(1_000 if args.quick else 10_000)
 
 
