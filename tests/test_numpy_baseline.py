@@ -48,3 +48,21 @@ def test_core_equals_numpy_baseline(n, kind):
     if n <= 40:
         x, w, _ = ref.run(x0.copy(), w0.copy(), 0.0, 50)
         np.testing.assert_allclose(traj.x[-1], x, atol=1e-8)
+
+
+def test_bench_helpers_run_and_agree():
+    """The benchmark's timing helpers run on small sizes (no timing asserted), and the laser
+    bench's scenes give the same scans in Rust and NumPy."""
+    import math
+
+    from platoon.bench import laser, step
+    from platoon.bench.numpy_raycast import boxes_from_dicts
+    from platoon.bench.numpy_raycast import scan as numpy_scan
+
+    sc = step.scenario(50, "lissajous", 20)
+    assert math.isfinite(step.core_rate(sc, 20, 2, 1)) and step.core_rate(sc, 20, 1, 1) > 0
+    obstacles, poses = laser.room_scene(3)
+    assert laser.robot_steps(obstacles, poses, 1, 2) > 0
+    world = laser._core.World(obstacles, laser.BODY, poses, laser=laser.LASER, threads=2)
+    ref = numpy_scan(poses, boxes_from_dicts(obstacles), laser.RADIUS, **laser.LASER)
+    np.testing.assert_allclose(world.scan(), ref, rtol=2e-7, atol=0)
