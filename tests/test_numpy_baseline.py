@@ -53,8 +53,6 @@ def test_core_equals_numpy_baseline(n, kind):
 def test_bench_helpers_run_and_agree():
     """The benchmark's timing helpers run on small sizes (no timing asserted), and the laser
     bench's scenes give the same scans in Rust and NumPy."""
-    import math
-
     from platoon.bench import laser, step
     from platoon.bench.numpy_raycast import boxes_from_dicts
     from platoon.bench.numpy_raycast import scan as numpy_scan
