@@ -39,6 +39,10 @@ pub fn repulsion_sums(w: &[Real], period: Option<Real>, rep: &Repulsion, mu: &mu
     }
 }
 
+/// A robot index or position in the sorted order: 32 bits, half the memory traffic of
+/// `usize` in the walks over large platoons (which are at most `Idx::MAX` robots).
+type Idx = u32;
+
 /// Platoons up to this size sum over all pairs (cheaper than sorting, and the reference's
 /// summation order); larger ones walk the sorted order.
 pub const BRUTE_FORCE_MAX: usize = 32;
@@ -52,8 +56,8 @@ pub const BRUTE_FORCE_MAX: usize = 32;
 /// `start`, instead of shifting the whole array every step.
 #[derive(Debug, Clone, Default)]
 pub struct Neighborhood {
-    order: Vec<usize>,
-    rank: Vec<usize>,
+    order: Vec<Idx>,
+    rank: Vec<Idx>,
     /// Position in `order` of the smallest w (0 on open paths).
     start: usize,
     sorted: bool,
@@ -121,7 +125,7 @@ impl Neighborhood {
     ) -> Real {
         let n = w.len();
         let order = &self.order[..n];
-        let p = self.rank[i];
+        let p = self.rank[i] as usize;
         let wi = w[i];
         let (closed, per) = (period.is_some(), period.unwrap_or(0.0));
         let term = |k: usize, d: Real| {
@@ -149,7 +153,7 @@ impl Neighborhood {
             if q == p {
                 break;
             }
-            let k = order[q];
+            let k = order[q] as usize;
             let d = wi - w[k] + off;
             if d > big_r {
                 break;
@@ -168,7 +172,7 @@ impl Neighborhood {
             if q == p {
                 break;
             }
-            let k = order[q];
+            let k = order[q] as usize;
             let ahead = w[k] - wi + off;
             if ahead > big_r {
                 break;
@@ -195,19 +199,20 @@ pub fn repulsion_sums_sorted(
 
 /// Whether robot `a` sorts before robot `b`: by w, ties by index.
 #[inline(always)]
-fn before(w: &[Real], a: usize, b: usize) -> bool {
-    w[a] < w[b] || (w[a] == w[b] && a < b)
+fn before(w: &[Real], a: Idx, b: Idx) -> bool {
+    let (wa, wb) = (w[a as usize], w[b as usize]);
+    wa < wb || (wa == wb && a < b)
 }
 
 /// Sorts every robot by w, ties by index, and rebuilds the rank table.
-fn full_sort(w: &[Real], order: &mut Vec<usize>, rank: &mut Vec<usize>) {
+fn full_sort(w: &[Real], order: &mut Vec<Idx>, rank: &mut Vec<Idx>) {
     let n = w.len();
     order.clear();
-    order.extend(0..n);
-    order.sort_unstable_by(|&a, &b| w[a].total_cmp(&w[b]).then(a.cmp(&b)));
+    order.extend(0..n as Idx);
+    order.sort_unstable_by(|&a, &b| w[a as usize].total_cmp(&w[b as usize]).then(a.cmp(&b)));
     rank.resize(n, 0);
     for (p, &i) in order.iter().enumerate() {
-        rank[i] = p;
+        rank[i as usize] = p as Idx;
     }
 }
 
@@ -221,8 +226,8 @@ fn full_sort(w: &[Real], order: &mut Vec<usize>, rank: &mut Vec<usize>) {
 /// the circular order from each of them only.
 fn repair(
     w: &[Real],
-    order: &mut [usize],
-    rank: &mut [usize],
+    order: &mut [Idx],
+    rank: &mut [Idx],
     start: usize,
     circular: bool,
     parallel: bool,
@@ -282,8 +287,8 @@ fn repair(
             while k > 0 && before(w, order[phys(k)], order[phys(k - 1)]) {
                 let (a, b) = (phys(k), phys(k - 1));
                 order.swap(a, b);
-                rank[order[a]] = a;
-                rank[order[b]] = b;
+                rank[order[a] as usize] = a as Idx;
+                rank[order[b] as usize] = b as Idx;
                 k -= 1;
                 moves += 1;
             }
@@ -368,9 +373,9 @@ mod tests {
                     assert!((a[i] - b[i]).abs() < 1e-12);
                 }
                 // Sorted, read circularly from its start.
-                let logical: Vec<usize> = (0..n).map(|l| hood.order[(hood.start + l) % n]).collect();
+                let logical: Vec<usize> = (0..n).map(|l| hood.order[(hood.start + l) % n] as usize).collect();
                 assert!(logical.windows(2).all(|p| w[p[0]] <= w[p[1]]));
-                assert!((0..n).all(|q| hood.rank[hood.order[q]] == q));
+                assert!((0..n).all(|q| hood.rank[hood.order[q] as usize] as usize == q));
             }
         }
     }
@@ -399,7 +404,7 @@ mod tests {
                 for i in 0..n {
                     assert!((a[i] - b[i]).abs() < 1e-12, "speed {speed} step {step} robot {i}");
                 }
-                let logical: Vec<usize> = (0..n).map(|l| hood.order[(hood.start + l) % n]).collect();
+                let logical: Vec<usize> = (0..n).map(|l| hood.order[(hood.start + l) % n] as usize).collect();
                 assert!(logical.windows(2).all(|p| w[p[0]] <= w[p[1]]), "speed {speed} step {step}");
             }
         }

@@ -617,6 +617,9 @@ impl PointSimSpec {
         if n == 0 {
             return Err(CoreError::invalid("robots", "needs at least one robot"));
         }
+        if u32::try_from(n).is_err() {
+            return Err(CoreError::invalid("robots", format!("at most {} robots, got {n}", u32::MAX)));
+        }
         let dim = self.path.dim();
         if self.x0.len() != n * dim {
             return Err(CoreError::invalid(
