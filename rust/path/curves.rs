@@ -65,18 +65,53 @@ pub struct Ellipse {
     pub b: Real,
     /// Rotation of the axes, radians.
     pub rotation: Real,
+    /// sin and cos of `rotation`, computed once.
+    rot: (Real, Real),
+}
+
+impl Ellipse {
+    /// The ellipse with these axes, turned by `rotation`.
+    pub fn new(center: Vector<2>, a: Real, b: Real, rotation: Real) -> Self {
+        Ellipse { center, a, b, rotation, rot: sin_cos(rotation) }
+    }
+
+    /// f and f' from sin w and cos w.
+    #[inline(always)]
+    fn at_sin_cos(&self, s: Real, c: Real) -> (Vector<2>, Vector<2>) {
+        let (rs, rc) = self.rot;
+        let rot = |u: Real, v: Real| Vector::<2>::new(rc * u - rs * v, rs * u + rc * v);
+        (self.center + rot(self.a * c, self.b * s), rot(-self.a * s, self.b * c))
+    }
 }
 
 impl Path<2> for Ellipse {
     #[inline(always)]
     fn eval(&self, w: Real) -> (Vector<2>, Vector<2>) {
         let (s, c) = sin_cos(w);
-        let (rs, rc) = sin_cos(self.rotation);
-        let rot = |u: Real, v: Real| Vector::<2>::new(rc * u - rs * v, rs * u + rc * v);
-        (self.center + rot(self.a * c, self.b * s), rot(-self.a * s, self.b * c))
+        self.at_sin_cos(s, c)
+    }
+    #[inline]
+    fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
+        ellipse_lanes(self, w)
+    }
+    #[inline(always)]
+    fn eval_lanes_inline(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
+        let (s, c) = sin_cos_lanes_inline(w);
+        let (mut f, mut df) = ([Vector::<2>::zeros(); LANES], [Vector::<2>::zeros(); LANES]);
+        for i in 0..LANES {
+            (f[i], df[i]) = self.at_sin_cos(s[i], c[i]);
+        }
+        (f, df)
     }
     fn period(&self) -> Option<Real> {
         Some(TAU)
+    }
+}
+
+crate::vectorized_fn! {
+    /// [`Ellipse`]'s `eval_lanes`.
+    fn ellipse_lanes(p: &Ellipse, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
+        p.eval_lanes_inline(w)
     }
 }
 
@@ -247,13 +282,36 @@ mod tests {
         (-400..400).map(|i| i as Real * 0.0173)
     }
 
+    /// Every curve's `eval_lanes` equals `eval` lane by lane, to the bit.
+    fn lanes_equal_eval<const D: usize>(p: &dyn Path<D>) {
+        for block in 0..200 {
+            let w: [Real; LANES] = std::array::from_fn(|j| (block * LANES + j) as Real * 0.0371 - 30.0);
+            let (f, df) = p.eval_lanes(&w);
+            for j in 0..LANES {
+                let (ef, edf) = p.eval(w[j]);
+                assert_eq!((f[j], df[j]), (ef, edf), "{p:?} at w = {}", w[j]);
+            }
+        }
+    }
+
+    #[test]
+    fn lane_evaluation_is_bit_identical() {
+        let c2 = Vector::<2>::new(0.3, -0.7);
+        let c3 = Vector::<3>::new(0.3, -0.7, 1.1);
+        lanes_equal_eval::<2>(&Circle { center: c2, radius: 1.6 });
+        lanes_equal_eval::<2>(&Ellipse::new(c2, 2.0, 0.7, 0.4));
+        lanes_equal_eval::<2>(&FigureEight { center: c2, a: 2.0, b: 0.5 });
+        lanes_equal_eval::<2>(&LissajousCurve { center: c2, ax: 2.0, ay: 1.0, p: 3.0, q: 2.0, delta: 0.5 });
+        lanes_equal_eval::<3>(&Helix { center: c3, radius: 1.5, pitch: 0.8 });
+    }
+
     #[test]
     fn derivatives_match_finite_differences() {
         let c2 = Vector::<2>::new(0.3, -0.7);
         let c3 = Vector::<3>::new(0.3, -0.7, 1.1);
         let tol = 1e-8;
         assert!(max_fd_error(&Circle { center: c2, radius: 1.6 }, grid()) < tol);
-        assert!(max_fd_error(&Ellipse { center: c2, a: 2.0, b: 0.7, rotation: 0.4 }, grid()) < tol);
+        assert!(max_fd_error(&Ellipse::new(c2, 2.0, 0.7, 0.4), grid()) < tol);
         assert!(max_fd_error(&FigureEight { center: c2, a: 2.0, b: 0.5 }, grid()) < tol);
         let lc = LissajousCurve { center: c2, ax: 2.0, ay: 1.0, p: 3.0, q: 2.0, delta: 0.5 };
         assert!(max_fd_error(&lc, grid()) < tol);

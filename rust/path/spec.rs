@@ -168,12 +168,12 @@ impl PathSpec {
                 center: vec_of("path.center", center)?,
                 radius: positive("path.radius", *radius)?,
             })),
-            PathSpec::Ellipse { center, a, b, rotation } => AnyPath::D2(Arc::new(Ellipse {
-                center: vec_of("path.center", center)?,
-                a: positive("path.a", *a)?,
-                b: positive("path.b", *b)?,
-                rotation: finite("path.rotation", *rotation)?,
-            })),
+            PathSpec::Ellipse { center, a, b, rotation } => AnyPath::D2(Arc::new(Ellipse::new(
+                vec_of("path.center", center)?,
+                positive("path.a", *a)?,
+                positive("path.b", *b)?,
+                finite("path.rotation", *rotation)?,
+            ))),
             PathSpec::Lissajous { center, a, b } => {
                 finite("path.b", *b)?;
                 if *b <= -1.0 {
