@@ -1,7 +1,7 @@
 //! The DGVF law: the velocity of every robot and of its virtual coordinate.
 
-use crate::integrate::wrap_opt;
-use crate::math::{wrapped_diff, Real, Vector, LANES};
+use crate::integrate::euler_update;
+use crate::math::{lanes_of, wrapped_diff, Real, Vector, LANES};
 use crate::neighbors::Neighborhood;
 use crate::path::{Builtin, Dispatch, Path, PathVisitor};
 use crate::repulsion::Repulsion;
@@ -127,8 +127,8 @@ impl<const D: usize> Field<D> {
                 let i0 = b * LANES;
                 let (f, df) = path.eval_lanes(&lanes_of(w, i0));
                 for j in 0..ux.len() {
-                    (ux[j], uw[j], rep[j], phi[j]) =
-                        self.robot_terms(i0 + j, f[j], df[j], x, w, w_star, period, hood);
+                    let (i, mu) = (i0 + j, hood.sum(i0 + j, w, period, &self.repulsion));
+                    (ux[j], uw[j], rep[j], phi[j]) = self.terms(x[i], w[i], f[j], df[j], w_star, period, mu);
                 }
             };
         if parallel {
@@ -152,28 +152,27 @@ impl<const D: usize> Field<D> {
         }
     }
 
-    /// Robot `i`'s (u_x, u_w, Kw D mu, phi) at the state (x, w, w*), given f(w_i) and f'(w_i);
-    /// `hood` prepared on `w`.
+    /// One robot's (u_x, u_w, Kw D mu, phi) at its (x, w), given f(w) and f'(w), the target
+    /// w* and its repulsion sum mu: the DGVF law, written once for every stepping loop.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn robot_terms(
+    pub(crate) fn terms(
         &self,
-        i: usize,
+        x: Vector<D>,
+        w: Real,
         f: Vector<D>,
         df: Vector<D>,
-        x: &[Vector<D>],
-        w: &[Real],
         w_star: Real,
         period: Option<Real>,
-        hood: &Neighborhood,
+        mu: Real,
     ) -> (Vector<D>, Real, Real, Vector<D>) {
         let g = &self.gains;
-        let e = x[i] - f;
+        let e = x - f;
         let kphi = g.k.component_mul(&e);
         let ux = df * g.speed - kphi;
-        let rep = g.kw * g.d * hood.sum(i, w, period, &self.repulsion);
+        let rep = g.kw * g.d * mu;
         // The path term last: it waits on the path's evaluation, the others do not.
-        let uw = (g.speed - g.c * g.kw * wrapped_diff(w[i], w_star, period) + rep) + kphi.dot(&df);
+        let uw = (g.speed - g.c * g.kw * wrapped_diff(w, w_star, period) + rep) + kphi.dot(&df);
         (ux, uw, rep, e)
     }
 
@@ -203,9 +202,9 @@ impl<const D: usize> Field<D> {
             let mut finite = true;
             for j in 0..xn.len() {
                 let i = i0 + j;
-                let (ux, uw, _, _) = self.robot_terms(i, f[j], df[j], x, w, w_star, period, hood);
-                xn[j] = x[i] + ux * dt;
-                wn[j] = wrap_opt(w[i] + wrap_opt(dt * uw, period), period);
+                let mu = hood.sum(i, w, period, &self.repulsion);
+                let (ux, uw, _, _) = self.terms(x[i], w[i], f[j], df[j], w_star, period, mu);
+                (xn[j], wn[j]) = euler_update(x[i], w[i], ux, uw, dt, period);
                 finite &= xn[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
             }
             finite
@@ -226,15 +225,6 @@ impl<const D: usize> Field<D> {
             finite
         }
     }
-}
-
-/// `w[i0..i0 + LANES]`, padded with zeros past the end.
-#[inline(always)]
-fn lanes_of(w: &[Real], i0: usize) -> [Real; LANES] {
-    let mut out = [0.0; LANES];
-    let n = (w.len() - i0).min(LANES);
-    out[..n].copy_from_slice(&w[i0..i0 + n]);
-    out
 }
 
 /// Robots per parallel task: large enough that scheduling costs vanish next to the work.

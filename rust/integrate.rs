@@ -100,13 +100,25 @@ fn update_robots<const D: usize>(
     }
 }
 
+/// One robot's Euler update: (x + dt u_x, wrap(w + wrap(dt u_w))), the reference's step.
+#[inline(always)]
+pub(crate) fn euler_update<const D: usize>(
+    x: Vector<D>,
+    w: Real,
+    ux: Vector<D>,
+    uw: Real,
+    dt: Real,
+    period: Option<Real>,
+) -> (Vector<D>, Real) {
+    (x + ux * dt, wrap_opt(w + wrap_opt(dt * uw, period), period))
+}
+
 /// One Euler step from `state`, whose velocities `v` were evaluated already. Returns whether
 /// every new value is finite.
 pub fn euler_step<const D: usize>(state: &mut State<D>, v: &Velocities<D>, dt: Real, parallel: bool) -> bool {
     let period = state.target.period;
     let finite = update_robots(state, parallel, |i, x, w| {
-        *x += v.ux[i] * dt;
-        *w = wrap_opt(*w + wrap_opt(dt * v.uw[i], period), period);
+        (*x, *w) = euler_update(*x, *w, v.ux[i], v.uw[i], dt, period);
     });
     state.target.w_star = state.target.advanced(dt);
     finite

@@ -87,6 +87,15 @@ fn sin_cos_reduced(x: Real) -> (Real, Real) {
 /// Values per block of the vectorised functions ([`sin_cos_lanes`], `Path::eval_lanes`).
 pub const LANES: usize = 8;
 
+/// `w[i0..i0 + LANES]` as one block, padded with zeros past the end of `w`.
+#[inline(always)]
+pub fn lanes_of(w: &[Real], i0: usize) -> [Real; LANES] {
+    let mut out = [0.0; LANES];
+    let n = (w.len() - i0).min(LANES);
+    out[..n].copy_from_slice(&w[i0..i0 + n]);
+    out
+}
+
 /// Defines `fn name(args) -> ret { body }` whose body is compiled twice, for AVX2 and for the
 /// baseline target, and picks the AVX2 copy at run time where the CPU has it: loops over
 /// [`LANES`] values in the body then vectorise 4 wide instead of 2. Both copies give the same

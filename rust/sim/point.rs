@@ -2,8 +2,8 @@
 
 use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
-use crate::integrate::{euler_step, rk4_step, wrap_opt, Integrator, Rk4Scratch, State};
-use crate::math::{wrap, wrapped_diff, Real, Vector, LANES};
+use crate::integrate::{euler_step, euler_update, rk4_step, Integrator, Rk4Scratch, State};
+use crate::math::{lanes_of, wrap, wrapped_diff, Real, Vector, LANES};
 use crate::neighbors::{direction, BRUTE_FORCE_MAX};
 use crate::path::{AnyPath, Builtin, Dispatch, Path, PathVisitor};
 use crate::repulsion::{Repulsion, RepulsionKind};
@@ -490,12 +490,11 @@ where
         frames: &mut R,
     ) -> CoreResult<()> {
         let n = if M < BRUTE_FORCE_MAX { M } else { self.state.w.len() };
-        let g = self.field.gains;
         let rep = self.field.repulsion;
         let mut target = self.state.target;
         // From the path, not the target: for the built-in curves a constant after inlining.
         let period = path.period();
-        let (dt, rep_scale, att_scale) = (self.dt, g.kw * g.d, g.c * g.kw);
+        let dt = self.dt;
         let zero = Vector::<D>::zeros();
         // The state lives in local arrays whose addresses are never taken (the recorder gets
         // copies; element copies, not `copy_from_slice`), so that small sizes stay in registers.
@@ -524,16 +523,11 @@ where
             }
             // With BLOCK (M <= LANES), the path at every robot in one vectorised evaluation.
             let (fl, dfl) =
-                if BLOCK { path.eval_lanes_inline(&lanes_from(&w)) } else { ([zero; LANES], [zero; LANES]) };
+                if BLOCK { path.eval_lanes_inline(&lanes_of(&w, 0)) } else { ([zero; LANES], [zero; LANES]) };
             for i in 0..n {
                 let (f, df) = if BLOCK { (fl[i], dfl[i]) } else { path.eval(w[i]) };
-                let e = x[i] - f;
-                let kphi = g.k.component_mul(&e);
-                ux[i] = df * g.speed - kphi;
-                let r = rep_scale * mu[i];
-                repulsion[i] = r;
-                uw[i] = (g.speed - att_scale * wrapped_diff(w[i], target.w_star, period) + r) + kphi.dot(&df);
-                phi[i] = e;
+                (ux[i], uw[i], repulsion[i], phi[i]) =
+                    self.field.terms(x[i], w[i], f, df, target.w_star, period, mu[i]);
             }
             if phase == 0 {
                 let (x, w, repulsion, phi) = (x, w, repulsion, phi);
@@ -552,8 +546,7 @@ where
             }
             let mut probe = 0.0;
             for i in 0..n {
-                x[i] += ux[i] * dt;
-                w[i] = wrap_opt(w[i] + wrap_opt(dt * uw[i], period), period);
+                (x[i], w[i]) = euler_update(x[i], w[i], ux[i], uw[i], dt, period);
                 probe += x[i].iter().fold(not_finite_probe(w[i]), |acc, &c| acc + not_finite_probe(c));
             }
             target.w_star = target.advanced(dt);
@@ -583,14 +576,6 @@ where
         self.ensure_velocities();
         self.record(frames);
     }
-}
-
-/// The first `M` (<= LANES) values as a block, zeros after.
-#[inline(always)]
-fn lanes_from<const M: usize>(w: &[Real; M]) -> [Real; LANES] {
-    let mut out = [0.0; LANES];
-    out[..M.min(LANES)].copy_from_slice(&w[..M.min(LANES)]);
-    out
 }
 
 /// 0 for a finite `v`, NaN otherwise: summed over a state, one test per step for all values.
