@@ -43,6 +43,25 @@ pub fn repulsion_sums(w: &[Real], period: Option<Real>, rep: &Repulsion, mu: &mu
 /// `usize` in the walks over large platoons (which are at most `Idx::MAX` robots).
 type Idx = u32;
 
+/// Adds mu_i for every robot into `mu` (zeroed by the caller), each pair once: alpha and the
+/// direction are antisymmetric in (i, k), and robot i still receives its terms in ascending k,
+/// the order of [`repulsion_sums`], so the bits are the same.
+#[inline(always)]
+pub fn pair_sums(w: &[Real], period: Option<Real>, rep: &Repulsion, mu: &mut [Real]) {
+    let n = w.len();
+    for i in 0..n {
+        for k in i + 1..n {
+            let d = wrapped_diff(w[i], w[k], period);
+            let a = rep.alpha(d.abs());
+            if a != 0.0 {
+                let push = a * direction(d, i, k);
+                mu[i] += push;
+                mu[k] -= push;
+            }
+        }
+    }
+}
+
 /// Platoons up to this size sum over all pairs (cheaper than sorting, and the reference's
 /// summation order); larger ones walk the sorted order.
 pub const BRUTE_FORCE_MAX: usize = 32;
@@ -73,21 +92,9 @@ impl Neighborhood {
         let n = w.len();
         self.sorted = n > BRUTE_FORCE_MAX && period.is_none_or(|p| 2.0 * rep.big_r < p);
         if !self.sorted {
-            // Each pair once: alpha and the direction are antisymmetric in (i, k), and robot
-            // i still receives its terms in ascending k, the order of `repulsion_sums`.
             self.sums.clear();
             self.sums.resize(n, 0.0);
-            for i in 0..n {
-                for k in i + 1..n {
-                    let d = wrapped_diff(w[i], w[k], period);
-                    let a = rep.alpha(d.abs());
-                    if a != 0.0 {
-                        let push = a * direction(d, i, k);
-                        self.sums[i] += push;
-                        self.sums[k] -= push;
-                    }
-                }
-            }
+            pair_sums(w, period, rep, &mut self.sums);
             return;
         }
         match repair(w, &mut self.order, &mut self.rank, self.start, period.is_some(), parallel) {

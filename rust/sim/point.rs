@@ -3,8 +3,8 @@
 use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
 use crate::integrate::{euler_step, euler_update, rk4_step, Integrator, Rk4Scratch, State};
-use crate::math::{lanes_of, wrap, wrapped_diff, Real, Vector, LANES};
-use crate::neighbors::{direction, BRUTE_FORCE_MAX};
+use crate::math::{lanes_of, wrap, Real, Vector, LANES};
+use crate::neighbors::{pair_sums, BRUTE_FORCE_MAX};
 use crate::path::{AnyPath, Builtin, Dispatch, Path, PathVisitor};
 use crate::repulsion::{Repulsion, RepulsionKind};
 use crate::target::SharedTarget;
@@ -510,17 +510,7 @@ where
         let mut finite = true;
         for _ in 0..steps {
             let mut mu = [0.0; M];
-            for i in 0..n {
-                for k in i + 1..n {
-                    let d = wrapped_diff(w[i], w[k], period);
-                    let a = rep.alpha(d.abs());
-                    if a != 0.0 {
-                        let push = a * direction(d, i, k);
-                        mu[i] += push;
-                        mu[k] -= push;
-                    }
-                }
-            }
+            pair_sums(&w[..n], period, &rep, &mut mu[..n]);
             // With BLOCK (M <= LANES), the path at every robot in one vectorised evaluation.
             let (fl, dfl) =
                 if BLOCK { path.eval_lanes_inline(&lanes_of(&w, 0)) } else { ([zero; LANES], [zero; LANES]) };
