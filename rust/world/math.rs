@@ -89,28 +89,42 @@ pub(crate) fn outward_aabb(lo: V2, hi: V2) -> Aabb {
     Aabb::new(PVec::new(f32_down(lo.x), f32_down(lo.y)), PVec::new(f32_up(hi.x), f32_up(hi.y)))
 }
 
+/// Entry and exit distances `(t0, t1)` of the ray from `o` with inverse direction `inv`
+/// through the closed box `[lo, hi]`, clipped to `[0, max]`: a hit at `t0` when `t0 <= t1`
+/// (0 from inside; touching counts), by the slab test as the NumPy baseline computes it. A ray
+/// parallel to a slab is inside it for every t or for none.
+#[inline(always)]
+pub(crate) fn slab(o: V2, inv: V2, lo: V2, hi: V2, max: f64) -> (f64, f64) {
+    let (mut t0, mut t1) = (0.0_f64, max);
+    for (lo, hi, o, inv) in [(lo.x, hi.x, o.x, inv.x), (lo.y, hi.y, o.y, inv.y)] {
+        // Selects, not branches or f64::min/max (NaN-aware, slower): a hit or a miss per
+        // beam is what the predictor cannot guess.
+        let (a, b) = ((lo - o) * inv, (hi - o) * inv);
+        let (near, far) = if a < b { (a, b) } else { (b, a) };
+        let (near, far) = if inv.is_infinite() {
+            let inside = lo <= o && o <= hi;
+            if inside {
+                (f64::NEG_INFINITY, f64::INFINITY)
+            } else {
+                (f64::INFINITY, f64::NEG_INFINITY)
+            }
+        } else {
+            (near, far)
+        };
+        t0 = if near > t0 { near } else { t0 };
+        t1 = if far < t1 { far } else { t1 };
+    }
+    (t0, t1)
+}
+
 /// Entry time in `[0, max]` of the ray `o + t d` into the `f32` box (`None` if it misses).
 ///
 /// Computed in `f64` on the exactly-converted corners, so the BVH sees the same ray as the
 /// narrow phase; touching the boundary counts as a hit.
 #[inline]
 pub(crate) fn ray_aabb_entry(lo: PVec, hi: PVec, o: V2, inv_d: V2, max: f64) -> Option<f64> {
-    let mut t0 = 0.0_f64;
-    let mut t1 = max;
-    for (lo, hi, o, inv) in [(lo.x, hi.x, o.x, inv_d.x), (lo.y, hi.y, o.y, inv_d.y)] {
-        let (lo, hi) = (lo as f64, hi as f64);
-        if inv.is_infinite() {
-            // Parallel to this slab: inside it or never.
-            if o < lo || o > hi {
-                return None;
-            }
-        } else {
-            let (a, b) = ((lo - o) * inv, (hi - o) * inv);
-            let (a, b) = if a <= b { (a, b) } else { (b, a) };
-            t0 = t0.max(a);
-            t1 = t1.min(b);
-        }
-    }
+    let (lo, hi) = (V2::new(lo.x as f64, lo.y as f64), V2::new(hi.x as f64, hi.y as f64));
+    let (t0, t1) = slab(o, inv_d, lo, hi, max);
     (t0 <= t1).then_some(t0)
 }
 

@@ -17,7 +17,7 @@
 
 use parry2d::partitioning::{Bvh, TraversalAction};
 
-use super::math::{cross, V2};
+use super::math::{cross, slab, V2};
 use super::primitive::Primitive;
 
 /// Beams per block of the occlusion bounds.
@@ -54,32 +54,10 @@ pub(crate) fn atan2_approx(y: f64, x: f64) -> f64 {
     }
 }
 
-/// Entry and exit distances `(t0, t1)` of the ray from `o` with inverse direction `inv`
-/// through the closed box `[lo, hi]`, clipped to `[0, max]`: a hit at `t0` when `t0 <= t1`
-/// (0 from inside; touching counts), by the slab test as the NumPy baseline computes it. A ray
-/// parallel to a slab is inside it for every t or for none.
+/// Distance from `o` to the closed box `[lo, hi]` (0 inside).
 #[inline(always)]
-fn slab(o: V2, inv: V2, lo: V2, hi: V2, max: f64) -> (f64, f64) {
-    let (mut t0, mut t1) = (0.0_f64, max);
-    for (lo, hi, o, inv) in [(lo.x, hi.x, o.x, inv.x), (lo.y, hi.y, o.y, inv.y)] {
-        // Selects, not branches or f64::min/max (NaN-aware, slower): a hit or a miss per
-        // beam is what the predictor cannot guess.
-        let (a, b) = ((lo - o) * inv, (hi - o) * inv);
-        let (near, far) = if a < b { (a, b) } else { (b, a) };
-        let (near, far) = if inv.is_infinite() {
-            let inside = lo <= o && o <= hi;
-            if inside {
-                (f64::NEG_INFINITY, f64::INFINITY)
-            } else {
-                (f64::INFINITY, f64::NEG_INFINITY)
-            }
-        } else {
-            (near, far)
-        };
-        t0 = if near > t0 { near } else { t0 };
-        t1 = if far < t1 { far } else { t1 };
-    }
-    (t0, t1)
+fn box_distance(o: V2, lo: V2, hi: V2) -> f64 {
+    V2::new((lo.x - o.x).max(o.x - hi.x).max(0.0), (lo.y - o.y).max(o.y - hi.y).max(0.0)).norm()
 }
 
 /// One scan in progress: the sensor, its beams and their nearest hits so far.
@@ -122,8 +100,7 @@ impl Sweep<'_> {
     #[inline]
     fn spans(&self, lo: V2, hi: V2) -> Option<(f64, Spans)> {
         let o = self.o;
-        let gap = V2::new((lo.x - o.x).max(o.x - hi.x).max(0.0), (lo.y - o.y).max(o.y - hi.y).max(0.0));
-        let dmin = gap.norm();
+        let dmin = box_distance(o, lo, hi);
         if dmin > self.range {
             return None;
         }
@@ -236,10 +213,7 @@ impl Sweep<'_> {
                 .filter(|&i| Some(i) != exclude)
                 .map(|i| {
                     let (lo, hi) = prims[i].bounds();
-                    let o = self.o;
-                    let gap =
-                        V2::new((lo.x - o.x).max(o.x - hi.x).max(0.0), (lo.y - o.y).max(o.y - hi.y).max(0.0));
-                    (gap.norm_squared(), i)
+                    (box_distance(self.o, lo, hi), i)
                 })
                 .collect();
             order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
