@@ -1,6 +1,6 @@
 //! The built-in curves.
 
-use super::Path;
+use super::{eval_lanes_wide, Path};
 use crate::math::{sin_cos, sin_cos_lanes_inline, Real, Vector, LANES};
 use std::f64::consts::TAU;
 
@@ -22,7 +22,7 @@ impl Path<2> for Circle {
     }
     #[inline]
     fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
-        circle_lanes(self, w)
+        eval_lanes_wide(self, w)
     }
     #[inline(always)]
     fn eval_lanes_inline(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
@@ -37,20 +37,6 @@ impl Path<2> for Circle {
     }
     fn period(&self) -> Option<Real> {
         Some(TAU)
-    }
-}
-
-crate::vectorized_fn! {
-    /// [`Circle`]'s `eval_lanes`.
-    fn circle_lanes(p: &Circle, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
-        p.eval_lanes_inline(w)
-    }
-}
-
-crate::vectorized_fn! {
-    /// [`FigureEight`]'s `eval_lanes`.
-    fn figure_eight_lanes(p: &FigureEight, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
-        p.eval_lanes_inline(w)
     }
 }
 
@@ -92,7 +78,7 @@ impl Path<2> for Ellipse {
     }
     #[inline]
     fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
-        ellipse_lanes(self, w)
+        eval_lanes_wide(self, w)
     }
     #[inline(always)]
     fn eval_lanes_inline(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
@@ -105,13 +91,6 @@ impl Path<2> for Ellipse {
     }
     fn period(&self) -> Option<Real> {
         Some(TAU)
-    }
-}
-
-crate::vectorized_fn! {
-    /// [`Ellipse`]'s `eval_lanes`.
-    fn ellipse_lanes(p: &Ellipse, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
-        p.eval_lanes_inline(w)
     }
 }
 
@@ -151,7 +130,7 @@ impl Path<2> for FigureEight {
     }
     #[inline]
     fn eval_lanes(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {
-        figure_eight_lanes(self, w)
+        eval_lanes_wide(self, w)
     }
     #[inline(always)]
     fn eval_lanes_inline(&self, w: &[Real; LANES]) -> ([Vector<2>; LANES], [Vector<2>; LANES]) {

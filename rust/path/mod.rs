@@ -54,6 +54,31 @@ pub trait Path<const D: usize>: Send + Sync + std::fmt::Debug + Any {
     }
 }
 
+/// `path.eval_lanes_inline(w)` compiled for AVX2 where the CPU has it (detected at run time),
+/// so that the curves' lane loops vectorise 4 wide; the same bits either way (see
+/// [`crate::vectorized_fn!`], which does this for non-generic functions).
+#[inline]
+pub fn eval_lanes_wide<const D: usize, P: Path<D>>(
+    path: &P,
+    w: &[Real; LANES],
+) -> ([Vector<D>; LANES], [Vector<D>; LANES]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn avx2<const D: usize, P: Path<D>>(
+            path: &P,
+            w: &[Real; LANES],
+        ) -> ([Vector<D>; LANES], [Vector<D>; LANES]) {
+            path.eval_lanes_inline(w)
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { avx2(path, w) };
+        }
+    }
+    path.eval_lanes_inline(w)
+}
+
 /// Code generic over the path type, run by [`Dispatch::dispatch`] on the concrete curve.
 pub trait PathVisitor<const D: usize> {
     /// What the visit returns.
