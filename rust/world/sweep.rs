@@ -229,18 +229,20 @@ impl Sweep<'_> {
             bvh.traverse(|node| {
                 let lo = V2::new(node.mins().x as f64, node.mins().y as f64);
                 let hi = V2::new(node.maxs().x as f64, node.maxs().y as f64);
+                if let Some(id) = node.leaf_data() {
+                    // Each leaf in the pass whose ring holds its (f32) box distance; `leaf`
+                    // culls it on its own (tighter) bounds.
+                    let (id, dmin) = (id as usize, box_distance(self.o, lo, hi));
+                    if dmin > inner && dmin <= outer && Some(id) != exclude {
+                        self.leaf(&prims[id]);
+                    }
+                    return TraversalAction::Continue;
+                }
                 let Some((dmin, spans)) = self.spans(lo, hi) else {
                     return TraversalAction::Prune;
                 };
                 if dmin > outer || !self.visible(dmin, &spans) {
                     return TraversalAction::Prune;
-                }
-                if let Some(id) = node.leaf_data() {
-                    let id = id as usize;
-                    // Each leaf in the pass whose ring holds its (f32) box distance.
-                    if dmin > inner && Some(id) != exclude {
-                        self.leaf(&prims[id]);
-                    }
                 }
                 TraversalAction::Continue
             });
