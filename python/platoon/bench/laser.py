@@ -164,17 +164,20 @@ def robot_steps(
     """Seconds per whole robot-mode step (laser scans of every robot, the DGVF planner, the
     controllers, motion with stall checks, collisions) on the scene, robots heading for a
     circle of 6 m radius."""
+    from platoon.simulate import _build
+
     x0 = np.ascontiguousarray(poses[:, :2])
-    w0 = np.arctan2(x0[:, 1], x0[:, 0])
     gap = 2 * np.pi / max(len(poses), 3)
-    planner = _core.Simulation(
-        _core.Path({"type": "circle", "radius": 6.0}), x0, w0, w_star0=0.0, dt=0.1,
-        integrator="euler", k=np.array([1.0]), speed=0.2, kw=1.0, D=1.0, C=None,
-        d_opt=0.9 * gap, repulsion="bounded", r=0.5 * gap, r_top=0.1 * gap, R=1.35 * gap,
-        alpha_max=10.0, threads=1,
-    )  # fmt: skip
+    planner = platoon.Scenario(
+        name="bench-robots",
+        path=platoon.Circle(radius=6.0),
+        control=platoon.Control(k=1.0, speed=0.2, kw=1.0, D=1.0),
+        spacing=platoon.Spacing(d_opt=0.9 * gap, r=0.5 * gap, r_top=0.1 * gap),
+        robots=platoon.Robots(x=x0.tolist(), w=np.arctan2(x0[:, 1], x0[:, 0]).tolist()),
+        dt=0.1,
+    )
     sim = _core.RobotSimulation(
-        planner, np.ascontiguousarray(poses), obstacles=obstacles, body=BODY, laser=LASER,
+        _build(planner, "euler", 1), np.ascontiguousarray(poses), obstacles=obstacles, body=BODY, laser=LASER,
         controller="turn_then_go", threads=threads,
     )  # fmt: skip
     sim.advance(2, steps)  # warm up
