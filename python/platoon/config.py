@@ -511,6 +511,12 @@ class Scenario:
         """Initial positions (N, dim) and virtual coordinates (N,)."""
         return self.robots.initial_state(self.path)
 
+    @cached_property
+    def _memo(self) -> dict[str, Any]:
+        """What runs derive from this scenario (frozen, so computed once): filled by
+        :mod:`platoon.simulate`, so that repeated small runs skip the checks and conversions."""
+        return {}
+
     @property
     def n_robots(self) -> int:
         """Number of robots N."""

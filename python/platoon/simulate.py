@@ -79,6 +79,16 @@ def _alpha_slope(
 
 def check_scenario(scenario: Scenario) -> list[str]:
     """Warnings worth giving before a run (each is also issued as a PlatoonWarning)."""
+    memo = scenario._memo
+    msgs = memo.get("checks")
+    if msgs is None:
+        msgs = memo["checks"] = _check_messages(scenario)
+    for m in msgs:
+        warnings.warn(m, PlatoonWarning, stacklevel=3)
+    return list(msgs)
+
+
+def _check_messages(scenario: Scenario) -> list[str]:
     msgs = []
     if scenario.integrator == "euler":
         k = max(scenario.control.k_per_axis(scenario.dim))
@@ -104,34 +114,38 @@ def check_scenario(scenario: Scenario) -> list[str]:
             f"{n} robots at d_opt = {d:.4g} rad need {n * d:.4g} rad, more than the path's period "
             f"{period:.4g}: they cannot all keep d_opt"
         )
-    for m in msgs:
-        warnings.warn(m, PlatoonWarning, stacklevel=3)
     return msgs
 
 
 def _build(scenario: Scenario, integrator: str, threads: int | None = None) -> Any:
-    x0, w0 = scenario.initial_state
-    c, s = scenario.control, scenario.spacing
-    return _core.Simulation(
-        scenario.path.core,
-        np.ascontiguousarray(x0, dtype=np.float64),
-        np.ascontiguousarray(w0, dtype=np.float64),
-        w_star0=scenario.target.w0,
-        dt=scenario.dt,
-        integrator=integrator,
-        k=np.asarray(c.k_per_axis(scenario.dim), dtype=np.float64),
-        speed=c.speed,
-        kw=c.kw,
-        D=c.D,
-        C=None if c.C == "auto" else float(c.C),
-        d_opt=s.d_opt,
-        repulsion=c.repulsion,
-        r=s.r,
-        r_top=s.r_top,
-        R=s.R,
-        alpha_max=c.alpha_max,
-        threads=threads,
-    )
+    memo = scenario._memo
+    args = memo.get("core")
+    if args is None:
+        x0, w0 = scenario.initial_state
+        c, s = scenario.control, scenario.spacing
+        args = memo["core"] = (
+            (
+                scenario.path.core,
+                np.ascontiguousarray(x0, dtype=np.float64),
+                np.ascontiguousarray(w0, dtype=np.float64),
+            ),
+            {
+                "w_star0": scenario.target.w0,
+                "dt": scenario.dt,
+                "k": np.asarray(c.k_per_axis(scenario.dim), dtype=np.float64),
+                "speed": c.speed,
+                "kw": c.kw,
+                "D": c.D,
+                "C": None if c.C == "auto" else float(c.C),
+                "d_opt": s.d_opt,
+                "repulsion": c.repulsion,
+                "r": s.r,
+                "r_top": s.r_top,
+                "R": s.R,
+                "alpha_max": c.alpha_max,
+            },
+        )
+    return _core.Simulation(*args[0], integrator=integrator, threads=threads, **args[1])
 
 
 def simulate(
@@ -325,13 +339,11 @@ class _MemorySink(_Sink):
 
     def trajectory(self, scenario: Scenario, sim: Any, *, complete: bool) -> Trajectory:
         parts = self.parts
-        arrays = {
-            name: parts[0][name] if len(parts) == 1 else np.concatenate([p[name] for p in parts])
-            for name in ARRAYS
-        }
-        return Trajectory(
-            scenario=scenario, coordination_gain=sim.coordination_gain, complete=complete, **arrays
-        )
+        if len(parts) == 1:
+            arrays = parts[0]
+        else:
+            arrays = {name: np.concatenate([p[name] for p in parts]) for name in ARRAYS}
+        return Trajectory._of_run(scenario, arrays, sim.coordination_gain, complete)
 
 
 class _StreamSink(_Sink):

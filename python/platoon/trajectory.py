@@ -49,6 +49,24 @@ class Trajectory:
     scan_t: np.ndarray | None = None
     events: dict[str, np.ndarray] | None = None
 
+    @classmethod
+    def _of_run(
+        cls,
+        scenario: Scenario,
+        arrays: dict[str, np.ndarray],
+        coordination_gain: float,
+        complete: bool,
+    ) -> Trajectory:
+        """``Trajectory(scenario=..., **arrays, ...)`` for a point-robot run's ``ARRAYS``,
+        filled in one update: a frozen dataclass' ``__init__`` sets its 15 fields one
+        ``object.__setattr__`` at a time, a few microseconds of a 3-robot run's forty."""
+        traj = object.__new__(cls)
+        traj.__dict__.update(_ROBOT_FIELDS_UNSET, **arrays)
+        traj.__dict__.update(
+            scenario=scenario, coordination_gain=coordination_gain, complete=complete
+        )
+        return traj
+
     @property
     def n_robots(self) -> int:
         """Number of robots N."""
@@ -112,6 +130,9 @@ class Trajectory:
             np.savetxt(p, cols, fmt="%.6g", delimiter=",")
             out.append(p)
         return out
+
+
+_ROBOT_FIELDS_UNSET = dict.fromkeys((*ROBOT_ARRAYS, "events"))
 
 
 def load_trajectory(directory: str | Path, *, mmap: bool = True) -> Trajectory:

@@ -1,6 +1,7 @@
 //! Simulations: point robots (single integrators) under the DGVF law.
 
 pub mod batch;
+mod lanes;
 pub mod point;
 pub mod robots;
 pub mod summary;

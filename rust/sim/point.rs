@@ -1,9 +1,10 @@
 //! Point robots (single integrators, the paper's model and the reference's numeric mode).
 
+use super::lanes;
 use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
 use crate::integrate::{euler_step, euler_update, rk4_step, Integrator, Rk4Scratch, State};
-use crate::math::{lanes_of, wrap, Real, Vector, LANES};
+use crate::math::{wrap, Real, Vector};
 use crate::neighbors::{pair_sums, BRUTE_FORCE_MAX};
 use crate::path::{AnyPath, Builtin, Dispatch, Path, PathVisitor};
 use crate::repulsion::{Repulsion, RepulsionKind};
@@ -78,17 +79,19 @@ pub struct Frames {
 }
 
 impl Frames {
-    /// Empty frames for `robots` robots in `dim` dimensions, with room for `rows`.
+    /// Empty frames for `robots` robots in `dim` dimensions, with room for `rows` (and for
+    /// the small-platoon loop's full-width writes past the last row).
     pub fn with_capacity(robots: usize, dim: usize, rows: usize) -> Self {
+        let slack = LANE_ROW * dim;
         Frames {
             robots,
             dim,
             t: Vec::with_capacity(rows),
-            x: Vec::with_capacity(rows * robots * dim),
-            w: Vec::with_capacity(rows * robots),
+            x: Vec::with_capacity(rows * robots * dim + slack),
+            w: Vec::with_capacity(rows * robots + slack),
             w_star: Vec::with_capacity(rows),
-            repulsion: Vec::with_capacity(rows * robots),
-            path_error: Vec::with_capacity(rows * robots * dim),
+            repulsion: Vec::with_capacity(rows * robots + slack),
+            path_error: Vec::with_capacity(rows * robots * dim + slack),
         }
     }
 
@@ -119,10 +122,29 @@ pub struct Row<'a, const D: usize> {
 pub trait Recorder {
     /// One recorded state.
     fn record<const D: usize>(&mut self, row: &Row<'_, D>);
+
+    /// One recorded state of `n <= 4` robots given by lanes, coordinates first (`x[d][i]`,
+    /// `phi[d][i]`), as the small-platoon loop holds it.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn record_lanes<const D: usize>(
+        &mut self,
+        n: usize,
+        t: Real,
+        x: &[[Real; 4]; D],
+        w: &[Real; 4],
+        w_star: Real,
+        repulsion: &[Real; 4],
+        phi: &[[Real; 4]; D],
+    ) {
+        let xs: [Vector<D>; 4] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| x[d][l]));
+        let ps: [Vector<D>; 4] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| phi[d][l]));
+        self.record(&Row { t, x: &xs[..n], w: &w[..n], w_star, repulsion: &repulsion[..n], phi: &ps[..n] });
+    }
 }
 
 impl Recorder for Frames {
-    #[inline]
+    #[inline(always)]
     fn record<const D: usize>(&mut self, row: &Row<'_, D>) {
         // `extend` with exact-length iterators: one capacity check and one length update per
         // array and row (pushes update the length per value, `extend_from_slice` calls memcpy).
@@ -133,6 +155,46 @@ impl Recorder for Frames {
         let n = row.x.len();
         self.x.extend((0..n * D).map(|k| row.x[k / D][k % D]));
         self.path_error.extend((0..n * D).map(|k| row.phi[k / D][k % D]));
+    }
+
+    #[inline(always)]
+    fn record_lanes<const D: usize>(
+        &mut self,
+        n: usize,
+        t: Real,
+        x: &[[Real; 4]; D],
+        w: &[Real; 4],
+        w_star: Real,
+        repulsion: &[Real; 4],
+        phi: &[[Real; 4]; D],
+    ) {
+        self.t.push(t);
+        self.w_star.push(w_star);
+        push_lanes::<1>(&mut self.w, &[*w], n);
+        push_lanes::<1>(&mut self.repulsion, &[*repulsion], n);
+        push_lanes(&mut self.x, x, n);
+        push_lanes(&mut self.path_error, phi, n);
+    }
+}
+
+/// Robots per [`Recorder::record_lanes`] row.
+const LANE_ROW: usize = 4;
+
+/// Appends the first `n` robots of `lanes` (coordinates first) to `v` robot by robot, writing
+/// all [`LANE_ROW`] robots' values (a few fixed-size stores instead of a loop of `n`) but
+/// keeping `n`: the rest is spare capacity, overwritten by the next row.
+#[inline(always)]
+fn push_lanes<const D: usize>(v: &mut Vec<Real>, lanes: &[[Real; LANE_ROW]; D], n: usize) {
+    debug_assert!(n <= LANE_ROW);
+    v.reserve(LANE_ROW * D);
+    let row: [Real; LANE_ROW * 3] =
+        std::array::from_fn(|k| if k < LANE_ROW * D { lanes[k % D][k / D] } else { 0.0 });
+    let len = v.len();
+    // SAFETY: `reserve` made room for LANE_ROW * D values past `len`, all written here; the
+    // length then covers the first n * D of them, which are initialised.
+    unsafe {
+        std::ptr::copy_nonoverlapping(row.as_ptr(), v.as_mut_ptr().add(len), LANE_ROW * D);
+        v.set_len(len + n * D);
     }
 }
 
@@ -443,46 +505,56 @@ where
         frames: &mut R,
     ) -> CoreResult<()> {
         #[cfg(target_arch = "x86_64")]
-        {
-            /// The loop compiled for AVX2, the path evaluated for all robots at once.
-            #[target_feature(enable = "avx2")]
-            fn wide<const D: usize, const M: usize, P: Path<D> + ?Sized, R: Recorder>(
-                sim: &mut PointSim<D>,
-                path: &P,
-                steps: u64,
-                every: u64,
-                frames: &mut R,
-            ) -> CoreResult<()>
-            where
-                Builtin: Dispatch<D>,
-            {
-                sim.fused::<M, true, P, R>(path, steps, every, frames)
-            }
-            if self.state.w.len() <= 4 && std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked just above).
-                return unsafe {
-                    match self.state.w.len() {
-                        1 => wide::<D, 1, P, R>(self, path, steps, every, frames),
-                        2 => wide::<D, 2, P, R>(self, path, steps, every, frames),
-                        3 => wide::<D, 3, P, R>(self, path, steps, every, frames),
-                        _ => wide::<D, 4, P, R>(self, path, steps, every, frames),
-                    }
-                };
-            }
+        if self.state.w.len() <= lanes::WIDTH && lanes::available() {
+            return self.advance_lanes(path, steps, every, frames);
         }
+        self.advance_small_scalar(path, steps, every, frames)
+    }
+
+    /// [`PointSim::advance_small`] without vector lanes: the fused loop compiled for each
+    /// size up to 4 (the state then stays in registers), and once for larger ones.
+    fn advance_small_scalar<P: Path<D> + ?Sized, R: Recorder>(
+        &mut self,
+        path: &P,
+        steps: u64,
+        every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
         match self.state.w.len() {
-            1 => self.fused::<1, false, P, R>(path, steps, every, frames),
-            2 => self.fused::<2, false, P, R>(path, steps, every, frames),
-            3 => self.fused::<3, false, P, R>(path, steps, every, frames),
-            4 => self.fused::<4, false, P, R>(path, steps, every, frames),
-            _ => self.fused::<BRUTE_FORCE_MAX, false, P, R>(path, steps, every, frames),
+            1 => self.fused::<1, P, R>(path, steps, every, frames),
+            2 => self.fused::<2, P, R>(path, steps, every, frames),
+            3 => self.fused::<3, P, R>(path, steps, every, frames),
+            4 => self.fused::<4, P, R>(path, steps, every, frames),
+            _ => self.fused::<BRUTE_FORCE_MAX, P, R>(path, steps, every, frames),
+        }
+    }
+
+    /// [`PointSim::advance_small`] for up to [`lanes::WIDTH`] robots on a CPU with AVX2: one
+    /// robot per vector lane ([`lanes::run`]).
+    #[cfg(target_arch = "x86_64")]
+    fn advance_lanes<P: Path<D> + ?Sized, R: Recorder>(
+        &mut self,
+        path: &P,
+        steps: u64,
+        every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
+        let (field, state) = (&self.field, &mut self.state);
+        // SAFETY: only called where `lanes::available()` (the CPU has AVX2).
+        let done = unsafe { lanes::run(field, path, state, self.dt, self.step, steps, every, frames) };
+        self.step = done.step;
+        self.vel_valid = false;
+        if done.finite {
+            Ok(())
+        } else {
+            Err(self.non_finite())
         }
     }
 
     /// [`PointSim::advance_small`] for `M` robots, or any number up to `M` when `M` is
     /// [`BRUTE_FORCE_MAX`].
     #[inline(always)]
-    fn fused<const M: usize, const BLOCK: bool, P: Path<D> + ?Sized, R: Recorder>(
+    fn fused<const M: usize, P: Path<D> + ?Sized, R: Recorder>(
         &mut self,
         path: &P,
         steps: u64,
@@ -511,11 +583,8 @@ where
         for _ in 0..steps {
             let mut mu = [0.0; M];
             pair_sums(&w[..n], period, &rep, &mut mu[..n]);
-            // With BLOCK (M <= LANES), the path at every robot in one vectorised evaluation.
-            let (fl, dfl) =
-                if BLOCK { path.eval_lanes_inline(&lanes_of(&w, 0)) } else { ([zero; LANES], [zero; LANES]) };
             for i in 0..n {
-                let (f, df) = if BLOCK { (fl[i], dfl[i]) } else { path.eval(w[i]) };
+                let (f, df) = path.eval(w[i]);
                 (ux[i], uw[i], repulsion[i], phi[i]) =
                     self.field.terms(x[i], w[i], f, df, target.w_star, period, mu[i]);
             }
@@ -853,6 +922,30 @@ mod tests {
         frames
     }
 
+    /// The small-platoon loop without vector lanes.
+    fn scalar_loop<const D: usize>(sim: &mut PointSim<D>, steps: u64) -> Frames
+    where
+        Builtin: Dispatch<D>,
+    {
+        struct Visit<'a, const D: usize> {
+            sim: &'a mut PointSim<D>,
+            steps: u64,
+        }
+        impl<const D: usize> PathVisitor<D> for Visit<'_, D>
+        where
+            Builtin: Dispatch<D>,
+        {
+            type Output = Frames;
+            fn visit<P: Path<D> + ?Sized>(self, path: &P) -> Frames {
+                let mut frames = Frames::with_capacity(self.sim.state.w.len(), D, self.steps as usize);
+                self.sim.advance_small_scalar(path, self.steps, 1, &mut frames).unwrap();
+                frames
+            }
+        }
+        let path = sim.field.path.clone();
+        Builtin::dispatch(&*path, Visit { sim, steps })
+    }
+
     #[test]
     fn fused_small_loop_equals_the_general_loop_bit_for_bit() {
         let paths = [
@@ -880,11 +973,17 @@ mod tests {
                     let mut sim = s.build().unwrap();
                     let mut fused = sim.frames(steps);
                     sim.advance(steps as u64, 1, &mut fused).unwrap();
+                    // The loop CPUs without AVX2 run (on others, sizes up to 4 take the lanes).
+                    let scalar = match s.build().unwrap() {
+                        AnyPointSim::D2(mut g) => scalar_loop(&mut g, steps as u64),
+                        AnyPointSim::D3(mut g) => scalar_loop(&mut g, steps as u64),
+                    };
                     let general = match s.build().unwrap() {
                         AnyPointSim::D2(g) => general_loop(&g, steps as u64),
                         AnyPointSim::D3(g) => general_loop(&g, steps as u64),
                     };
                     assert_eq!(fused, general, "path dim {dim}, {n} robots, {kind:?}");
+                    assert_eq!(scalar, general, "scalar loop: path dim {dim}, {n} robots, {kind:?}");
                     assert!(fused.repulsion.iter().any(|&r| r != 0.0) || n == 1);
                 }
             }
@@ -959,13 +1058,20 @@ mod tests {
             let x0: Vec<f64> = w0.iter().flat_map(|w| [-4.0 + w, 4.0 - w]).collect();
             let s = spec(circle(1.8), x0, w0, Integrator::Euler);
             let mut per = f64::INFINITY;
+            let every = std::env::var("PLATOON_EVERY").map(|v| v.parse().unwrap()).unwrap_or(1);
+            // One set of frames, emptied between runs: warm pages, as in a process that runs
+            // many (Python's allocator reuses the freed arrays' memory).
+            let mut frames = s.build().unwrap().frames(1001);
             for _ in 0..20 {
                 let start = std::time::Instant::now();
                 let reps = 500;
                 for _ in 0..reps {
                     let mut sim = s.build().unwrap();
-                    let every = std::env::var("PLATOON_EVERY").map(|v| v.parse().unwrap()).unwrap_or(1);
-                    let mut frames = sim.frames(1000);
+                    for v in [&mut frames.t, &mut frames.x, &mut frames.w, &mut frames.w_star] {
+                        v.clear();
+                    }
+                    frames.repulsion.clear();
+                    frames.path_error.clear();
                     sim.advance(1000, every, &mut frames).unwrap();
                 }
                 per = per.min(start.elapsed().as_secs_f64() / reps as f64);
