@@ -196,34 +196,99 @@ impl<const D: usize> Field<D> {
         let period = self.period();
         hood.prepare(w, period, &self.repulsion, parallel);
         let hood = &*hood;
-        let block = |b: usize, xn: &mut [Vector<D>], wn: &mut [Real]| {
-            let i0 = b * LANES;
-            let (f, df) = path.eval_lanes(&lanes_of(w, i0));
+        #[cfg(target_arch = "x86_64")]
+        let wide = crate::simd::available();
+        // The robots from `first` on, into `xn` and `wn`, in blocks of LANES (a chunk's
+        // length is a multiple of LANES but for the last).
+        let chunk = |first: usize, xn: &mut [Vector<D>], wn: &mut [Real]| {
+            #[cfg(target_arch = "x86_64")]
+            if wide {
+                // SAFETY: the CPU has AVX2 (`simd::available`).
+                return unsafe { self.euler_chunk_avx2(path, x, w, w_star, dt, hood, first, xn, wn) };
+            }
             let mut finite = true;
-            for j in 0..xn.len() {
-                let i = i0 + j;
-                let mu = hood.sum(i, w, period, &self.repulsion);
-                let (ux, uw, _, _) = self.terms(x[i], w[i], f[j], df[j], w_star, period, mu);
-                (xn[j], wn[j]) = euler_update(x[i], w[i], ux, uw, dt, period);
-                finite &= xn[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
+            for (b, (xn, wn)) in xn.chunks_mut(LANES).zip(wn.chunks_mut(LANES)).enumerate() {
+                let i0 = first + b * LANES;
+                let (f, df) = path.eval_lanes(&lanes_of(w, i0));
+                for j in 0..xn.len() {
+                    let i = i0 + j;
+                    let mu = hood.sum(i, w, period, &self.repulsion);
+                    let (ux, uw, _, _) = self.terms(x[i], w[i], f[j], df[j], w_star, period, mu);
+                    (xn[j], wn[j]) = euler_update(x[i], w[i], ux, uw, dt, period);
+                    finite &= xn[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
+                }
             }
             finite
         };
         if parallel {
             x_next
-                .par_chunks_mut(LANES)
-                .zip(w_next.par_chunks_mut(LANES))
+                .par_chunks_mut(PAR_CHUNK)
+                .zip(w_next.par_chunks_mut(PAR_CHUNK))
                 .enumerate()
-                .with_min_len(PAR_CHUNK / LANES)
-                .map(|(b, (xn, wn))| block(b, xn, wn))
+                .map(|(c, (xn, wn))| chunk(c * PAR_CHUNK, xn, wn))
                 .reduce(|| true, |a, b| a & b)
         } else {
-            let mut finite = true;
-            for (b, (xn, wn)) in x_next.chunks_mut(LANES).zip(w_next.chunks_mut(LANES)).enumerate() {
-                finite &= block(b, xn, wn);
-            }
-            finite
+            chunk(0, x_next, w_next)
         }
+    }
+
+    /// [`Field::euler_into`]'s work on the robots from `first` on, four per AVX2 vector (the
+    /// neighbour walk stays per robot: a gathered, masked lane version measured no faster, its
+    /// eight gathers per four robots costing what the walk's well-predicted branches save):
+    /// the same operations in the same order, so the same bits.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn euler_chunk_avx2<P: Path<D> + ?Sized>(
+        &self,
+        path: &P,
+        x: &[Vector<D>],
+        w: &[Real],
+        w_star: Real,
+        dt: Real,
+        hood: &Neighborhood,
+        first: usize,
+        x_next: &mut [Vector<D>],
+        w_next: &mut [Real],
+    ) -> bool {
+        use crate::simd::{self, from_array, to_array, WIDTH};
+        use std::arch::x86_64::*;
+        let period = path.period();
+        let g = self.gains;
+        let mut bad = _mm256_setzero_pd();
+        for b in (0..w_next.len()).step_by(LANES) {
+            let (f, df) = path.eval_lanes_inline(&lanes_of(w, first + b));
+            for h in (0..LANES).step_by(WIDTH) {
+                let (j0, i0) = (b + h, first + b + h);
+                if j0 >= w_next.len() {
+                    break;
+                }
+                let m = (w_next.len() - j0).min(WIDTH);
+                let wv = from_array(std::array::from_fn(|l| if l < m { w[i0 + l] } else { 0.0 }));
+                let mu = from_array(std::array::from_fn(|l| {
+                    if l < m {
+                        hood.sum(i0 + l, w, period, &self.repulsion)
+                    } else {
+                        0.0
+                    }
+                }));
+                let xv = simd::coordinates(&x[i0..i0 + m]);
+                let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));
+                let law = simd::terms(&g, &xv, wv, &fv, &dfv, w_star, period, mu);
+                let (xv, wv, not_finite) = simd::euler_update(&xv, wv, &law.ux, law.uw, dt, period);
+                let valid = simd::mask(std::array::from_fn(|l| l < m));
+                bad = _mm256_or_pd(bad, _mm256_and_pd(not_finite, valid));
+                let (wa, xa) = (to_array(wv), xv.map(to_array));
+                for l in 0..m {
+                    w_next[j0 + l] = wa[l];
+                    x_next[j0 + l] = Vector::<D>::from_fn(|d, _| xa[d][l]);
+                }
+            }
+        }
+        _mm256_movemask_pd(bad) == 0
     }
 }
 

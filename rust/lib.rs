@@ -14,6 +14,7 @@ pub mod path;
 pub mod repulsion;
 pub mod robot;
 pub mod sim;
+mod simd;
 pub mod target;
 pub mod world;
 

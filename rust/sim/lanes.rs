@@ -15,14 +15,15 @@
 
 use crate::field::Field;
 use crate::integrate::State;
-use crate::math::{wrap, Real, Vector, LANES};
+use crate::math::{Real, Vector, LANES};
 use crate::path::Path;
 use crate::repulsion::{Repulsion, RepulsionKind};
 use crate::sim::point::Recorder;
+use crate::simd::{self, alpha_lanes, from_array, mask, splat, to_array, wrap_lanes};
 use std::arch::x86_64::*;
 
 /// Robots (lanes) of the loop: one AVX2 vector of f64.
-pub(crate) const WIDTH: usize = 4;
+pub(crate) const WIDTH: usize = simd::WIDTH;
 
 /// What the loop left: the step reached and whether every value stayed finite.
 pub(crate) struct Done {
@@ -30,88 +31,7 @@ pub(crate) struct Done {
     pub finite: bool,
 }
 
-/// Whether this CPU runs [`run`].
-pub(crate) fn available() -> bool {
-    std::arch::is_x86_feature_detected!("avx2")
-}
-
-#[inline(always)]
-fn splat(v: Real) -> __m256d {
-    // SAFETY: AVX is implied by the AVX2 every caller is compiled for.
-    unsafe { _mm256_set1_pd(v) }
-}
-
-#[inline(always)]
-fn to_array(v: __m256d) -> [Real; WIDTH] {
-    // SAFETY: both are 4 f64 in the same order.
-    unsafe { std::mem::transmute(v) }
-}
-
-#[inline(always)]
-fn from_array(a: [Real; WIDTH]) -> __m256d {
-    // SAFETY: both are 4 f64 in the same order.
-    unsafe { std::mem::transmute(a) }
-}
-
-/// A lane mask (all ones where `on`).
-#[inline(always)]
-fn mask(on: [bool; WIDTH]) -> __m256d {
-    from_array(on.map(|b| f64::from_bits(if b { u64::MAX } else { 0 })))
-}
-
-/// `wrap(a, p)` lane by lane. Values inside (-p/2, p/2), the common case, are returned as they
-/// are after a test the branch predictor learns (as the scalar `wrap`'s branches are), so the
-/// step's chain of dependent operations does not wait on selects; lanes to wrap within a turn
-/// (always, for differences of wrapped values) take a compare and a select, others (and NaN)
-/// the scalar formula.
-#[inline]
-#[target_feature(enable = "avx2")]
-fn wrap_lanes(a: __m256d, period: Option<Real>) -> __m256d {
-    let Some(p) = period else { return a };
-    let (pv, half) = (splat(p), splat(0.5 * p));
-    let abs = _mm256_andnot_pd(splat(-0.0), a);
-    if _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, half)) == 0b1111 {
-        return a;
-    }
-    // NaN fails the comparison, so it takes the scalar path too.
-    if _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(abs, pv)) != 0b1111 {
-        return from_array(to_array(a).map(|v| wrap(v, p)));
-    }
-    let up = _mm256_blendv_pd(
-        a,
-        _mm256_add_pd(a, pv),
-        _mm256_cmp_pd::<_CMP_LE_OQ>(a, _mm256_sub_pd(splat(0.0), half)),
-    );
-    _mm256_blendv_pd(up, _mm256_sub_pd(a, pv), _mm256_cmp_pd::<_CMP_GE_OQ>(a, half))
-}
-
-/// The repulsion function lane by lane: `Repulsion::alpha_bounded` or `alpha_paper`, same
-/// operations, the middle piece computed on every lane and then selected.
-#[inline]
-#[target_feature(enable = "avx2")]
-fn alpha_lanes<const PAPER: bool>(rep: &Repulsion, s: __m256d) -> __m256d {
-    let (r, rt, big_r) = (splat(rep.r), splat(rep.r_top), splat(rep.big_r));
-    let (middle, near) = if PAPER {
-        let one = splat(1.0);
-        let m = _mm256_sub_pd(
-            _mm256_div_pd(one, _mm256_sub_pd(s, r)),
-            _mm256_div_pd(one, _mm256_sub_pd(big_r, r)),
-        );
-        // `f64::min(m, cap)` is the cap for a NaN m: minpd returns its second operand then.
-        (_mm256_min_pd(m, splat(rep.alpha_max)), splat(rep.alpha_max))
-    } else {
-        let m = _mm256_mul_pd(
-            _mm256_div_pd(
-                _mm256_sub_pd(big_r, s),
-                _mm256_mul_pd(_mm256_sub_pd(s, rt), _mm256_sub_pd(big_r, r)),
-            ),
-            _mm256_sub_pd(r, rt),
-        );
-        (m, splat(1.0))
-    };
-    let a = _mm256_blendv_pd(middle, near, _mm256_cmp_pd::<_CMP_LE_OQ>(s, r));
-    _mm256_blendv_pd(a, splat(0.0), _mm256_cmp_pd::<_CMP_GT_OQ>(s, big_r))
-}
+pub(crate) use simd::available;
 
 /// Sign bits where `on`: xor with it negates those lanes.
 #[inline(always)]
@@ -122,18 +42,23 @@ fn negate(on: [bool; WIDTH]) -> __m256d {
 /// The pushes of the pairs (i, k), i < k, in two vectors: (0, 1), (0, 2), (0, 3), (1, 2) and
 /// (1, 3), (2, 3): alpha(|d|) sign(d), d = wrap(w_i - w_k) (`neighbors::pair_sums`), zero for
 /// pairs with a padding lane (`valid`), the second vector not computed for 3 robots or fewer.
-#[inline]
-#[target_feature(enable = "avx2")]
-fn pushes<const PAPER: bool>(
+/// # Safety
+/// As [`run`].
+#[inline(always)]
+unsafe fn pushes<const PAPER: bool>(
     rep: &Repulsion,
     w: __m256d,
     period: Option<Real>,
     n: usize,
     valid: &[__m256d; 2],
 ) -> [__m256d; 2] {
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn push<const PAPER: bool>(rep: &Repulsion, wi: __m256d, wk: __m256d, period: Option<Real>) -> __m256d {
+    #[inline(always)]
+    unsafe fn push<const PAPER: bool>(
+        rep: &Repulsion,
+        wi: __m256d,
+        wk: __m256d,
+        period: Option<Real>,
+    ) -> __m256d {
         let d = wrap_lanes(_mm256_sub_pd(wi, wk), period);
         let a = alpha_lanes::<PAPER>(rep, _mm256_andnot_pd(splat(-0.0), d));
         // direction(d, i, k) for i < k: +1 above, -1 below and at a tie.
@@ -164,9 +89,10 @@ fn pushes<const PAPER: bool>(
 
 /// mu_i of every lane from the pair pushes: robot i receives +push from the pairs (i, k) and
 /// -push from the pairs (k, i), summed in ascending k, as in `neighbors::pair_sums`.
-#[inline]
-#[target_feature(enable = "avx2")]
-fn pair_sums<const PAPER: bool>(
+/// # Safety
+/// As [`run`].
+#[inline(always)]
+unsafe fn pair_sums<const PAPER: bool>(
     rep: &Repulsion,
     w: __m256d,
     period: Option<Real>,
@@ -225,9 +151,11 @@ pub(crate) unsafe fn run<const D: usize, P: Path<D> + ?Sized, R: Recorder>(
     }
 }
 
+/// # Safety
+/// As [`run`].
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Recorder>(
+unsafe fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Recorder>(
     field: &Field<D>,
     path: &P,
     state: &mut State<D>,
@@ -249,9 +177,6 @@ fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Recorder>
     let valid: [bool; WIDTH] = std::array::from_fn(|l| l < n);
     let robots = mask(valid);
     let pairs = [mask([n > 1, n > 2, n > 3, n > 2]), mask([n > 3, n > 3, false, false])];
-    let (speed, dtv) = (splat(g.speed), splat(dt));
-    let (kwd, ckw) = (splat(g.kw * g.d), splat(g.c * g.kw));
-    let k: [__m256d; D] = std::array::from_fn(|d| splat(g.k[d]));
     let mut phase = step % every;
     let mut finite = true;
     for _ in 0..steps {
@@ -259,23 +184,9 @@ fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Recorder>
         let mut wl = [0.0; LANES];
         wl[..WIDTH].copy_from_slice(&to_array(w));
         let (f, df) = path.eval_lanes_inline(&wl);
-        let to_target = wrap_lanes(_mm256_sub_pd(w, splat(target.w_star)), period);
-        // The DGVF law (`Field::terms`).
-        let mut ux = [splat(0.0); D];
-        let mut phi = [splat(0.0); D];
-        let mut dot = splat(0.0);
-        for d in 0..D {
-            let fd = _mm256_set_pd(f[3][d], f[2][d], f[1][d], f[0][d]);
-            let dfd = _mm256_set_pd(df[3][d], df[2][d], df[1][d], df[0][d]);
-            phi[d] = _mm256_sub_pd(x[d], fd);
-            let kphi = _mm256_mul_pd(k[d], phi[d]);
-            ux[d] = _mm256_sub_pd(_mm256_mul_pd(dfd, speed), kphi);
-            let p = _mm256_mul_pd(kphi, dfd);
-            dot = if d == 0 { p } else { _mm256_add_pd(dot, p) };
-        }
-        let repulsion = _mm256_mul_pd(kwd, mu);
-        let uw =
-            _mm256_add_pd(_mm256_add_pd(_mm256_sub_pd(speed, _mm256_mul_pd(ckw, to_target)), repulsion), dot);
+        let (f, df) = (simd::coordinates(&f[..WIDTH]), simd::coordinates(&df[..WIDTH]));
+        let law = simd::terms(&g, &x, w, &f, &df, target.w_star, period, mu);
+        let (ux, uw, repulsion, phi) = (law.ux, law.uw, law.repulsion, law.phi);
         if phase == 0 {
             let (xs, ps) = (x.map(to_array), phi.map(to_array));
             frames.record_lanes(
@@ -292,19 +203,12 @@ fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Recorder>
         if phase == every {
             phase = 0;
         }
-        // The Euler update (`integrate::euler_update`).
-        let dw = wrap_lanes(_mm256_mul_pd(dtv, uw), period);
-        w = wrap_lanes(_mm256_add_pd(w, dw), period);
-        let mut probe = _mm256_sub_pd(w, w);
-        for d in 0..D {
-            x[d] = _mm256_add_pd(x[d], _mm256_mul_pd(ux[d], dtv));
-            probe = _mm256_add_pd(probe, _mm256_sub_pd(x[d], x[d]));
-        }
+        let probe;
+        (x, w, probe) = simd::euler_update(&x, w, &ux, uw, dt, period);
         target.w_star = target.advanced(dt);
         step += 1;
-        // x - x is 0 for every finite x, NaN otherwise; padding lanes do not count.
-        let bad = _mm256_and_pd(_mm256_cmp_pd::<_CMP_NEQ_UQ>(probe, splat(0.0)), robots);
-        if _mm256_movemask_pd(bad) != 0 {
+        // Padding lanes do not count.
+        if _mm256_movemask_pd(_mm256_and_pd(probe, robots)) != 0 {
             finite = false;
             break;
         }
@@ -321,6 +225,7 @@ fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Recorder>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::wrap;
     use std::f64::consts::{PI, TAU};
 
     /// Values every lane function must agree with its scalar original on: ordinary ones,
