@@ -58,7 +58,8 @@ def test_bench_helpers_run_and_agree():
     from platoon.bench.numpy_raycast import scan as numpy_scan
 
     sc = step.scenario(50, "lissajous", 20)
-    assert math.isfinite(step.core_rate(sc, 20, 2, 1)) and step.core_rate(sc, 20, 1, 1) > 0
+    rates = step.core_rates(sc, 20, (1, 2), 1)
+    assert len(rates) == 2 and all(math.isfinite(r) and r > 0 for r in rates)
     obstacles, poses = laser.room_scene(3)
     assert laser.robot_steps(obstacles, poses, 1, 2) > 0
     world = laser._core.World(obstacles, laser.BODY, poses, laser=laser.LASER, threads=2)

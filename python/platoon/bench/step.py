@@ -34,41 +34,49 @@ def scenario(n: int, kind: str, steps: int) -> platoon.Scenario:
     )
 
 
-def best(fn, repeat: int) -> float:
-    """Best wall time of `repeat` calls."""
+def best(fn, repeat: int, rounds: int = 1, pause: float = 0.3) -> float:
+    """Best wall time of `repeat` calls, in `rounds` rounds `pause` seconds apart (on a shared
+    machine a neighbour's load can last seconds: rounds spread over time see quiet moments)."""
     times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
+    for r in range(rounds):
+        if r:
+            time.sleep(pause)
+        for _ in range(repeat):
+            t = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t)
     return min(times)
 
 
-def core_rate(sc: platoon.Scenario, steps: int, threads: int, repeat: int) -> float:
+def core_rates(
+    sc: platoon.Scenario, steps: int, threads: tuple[int, ...], repeat: int
+) -> list[float]:
     """Robot-steps per second of the core stepping a built simulation (as the NumPy baseline
-    steps a built platoon: setup excluded), one recorded row per call."""
+    steps a built platoon: setup excluded), one recorded row per call, for each thread count.
+    The counts take turns run by run, so that a neighbour's load on this shared machine falls
+    on all of them alike rather than on one; each gets its best of ``repeat`` runs."""
     from platoon.simulate import _build
 
-    def run() -> None:
-        sim = _build(sc, sc.integrator, threads)
-        t = time.perf_counter()
+    def run(t: int) -> float:
+        sim = _build(sc, sc.integrator, t)
+        start = time.perf_counter()
         sim.advance(steps, steps)
-        times.append(time.perf_counter() - t)
+        return time.perf_counter() - start
 
-    times: list[float] = []
-    run()  # warm up
-    times.clear()
+    for t in threads:
+        run(t)  # warm up
+    best_times = [math.inf] * len(threads)
     for _ in range(repeat):
-        run()
-    return sc.n_robots * steps / min(times)
+        for j, t in enumerate(threads):
+            best_times[j] = min(best_times[j], run(t))
+    return [sc.n_robots * steps / b for b in best_times]
 
 
 def bench(n: int, kind: str, steps: int, repeat: int) -> tuple[float, float, float]:
     """(core serial, core 2 threads, numpy) robot-steps per second for one size."""
     sc = scenario(n, kind, steps)
     x0, w0 = sc.initial_state
-    t1 = core_rate(sc, steps, 1, repeat)
-    t2 = core_rate(sc, steps, 2, repeat)
+    t1, t2 = core_rates(sc, steps, (1, 2), repeat)
     s = sc.spacing
     ref = NumpyPlatoon(
         path=circle(2.0) if kind == "circle" else figure_eight(2.0, 0.5),
@@ -95,13 +103,13 @@ def main() -> None:
     for kind in ("circle", "lissajous"):
         for n in sizes:
             steps = max(20, min(20_000, 4_000_000 // n))
-            one, two, ref = bench(n, kind, steps, 5 if n < 1_000_000 else 3)
+            one, two, ref = bench(n, kind, steps, 7 if n < 1_000_000 else 5)
             print(
                 f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}"
             )
     sc = platoon.load_scenario("reference-circle-3")
     platoon.simulate(sc)
-    t = best(lambda: platoon.simulate(sc, progress=False), 50)
+    t = best(lambda: platoon.simulate(sc, progress=False), 100, rounds=5)
     x0, w0 = sc.initial_state
     s = sc.spacing
     ref = NumpyPlatoon(
@@ -120,8 +128,8 @@ def main() -> None:
         _build(sc, sc.integrator).advance(999, 999, snapshot=True)
 
     last = sc.with_(record_every=999)
-    t_core = best(core_only, 200)
-    t_last = best(lambda: platoon.simulate(last, progress=False), 200)
+    t_core = best(core_only, 100, rounds=5)
+    t_last = best(lambda: platoon.simulate(last, progress=False), 100, rounds=5)
     print(
         f"  the same, first and last rows only: {t_last * 1e6:.0f} us through platoon.simulate, "
         f"{t_core * 1e6:.0f} us building and stepping the core simulation alone"
