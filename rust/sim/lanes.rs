@@ -18,7 +18,7 @@ use crate::integrate::State;
 use crate::math::{Real, Vector, LANES};
 use crate::path::Path;
 use crate::repulsion::{Repulsion, RepulsionKind};
-use crate::sim::point::Recorder;
+use crate::sim::point::{LaneRow, Recorder};
 use crate::simd::{self, alpha_lanes, from_array, mask, splat, to_array, wrap_lanes};
 use std::arch::x86_64::*;
 
@@ -189,15 +189,15 @@ unsafe fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Re
         let (ux, uw, repulsion, phi) = (law.ux, law.uw, law.repulsion, law.phi);
         if phase == 0 {
             let (xs, ps) = (x.map(to_array), phi.map(to_array));
-            frames.record_lanes(
+            frames.record_lanes(&LaneRow {
                 n,
-                step as Real * dt,
-                &xs,
-                &to_array(w),
-                target.w_star,
-                &to_array(repulsion),
-                &ps,
-            );
+                t: step as Real * dt,
+                x: &xs,
+                w: &to_array(w),
+                w_star: target.w_star,
+                repulsion: &to_array(repulsion),
+                phi: &ps,
+            });
         }
         phase += 1;
         if phase == every {

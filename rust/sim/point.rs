@@ -123,24 +123,41 @@ pub trait Recorder {
     /// One recorded state.
     fn record<const D: usize>(&mut self, row: &Row<'_, D>);
 
-    /// One recorded state of `n <= 4` robots given by lanes, coordinates first (`x[d][i]`,
-    /// `phi[d][i]`), as the small-platoon loop holds it.
+    /// One recorded state of up to 4 robots held by lanes, as the small-platoon loop holds it.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn record_lanes<const D: usize>(
-        &mut self,
-        n: usize,
-        t: Real,
-        x: &[[Real; 4]; D],
-        w: &[Real; 4],
-        w_star: Real,
-        repulsion: &[Real; 4],
-        phi: &[[Real; 4]; D],
-    ) {
-        let xs: [Vector<D>; 4] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| x[d][l]));
-        let ps: [Vector<D>; 4] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| phi[d][l]));
-        self.record(&Row { t, x: &xs[..n], w: &w[..n], w_star, repulsion: &repulsion[..n], phi: &ps[..n] });
+    fn record_lanes<const D: usize>(&mut self, row: &LaneRow<'_, D>) {
+        let xs: [Vector<D>; 4] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| row.x[d][l]));
+        let ps: [Vector<D>; 4] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| row.phi[d][l]));
+        let n = row.n;
+        self.record(&Row {
+            t: row.t,
+            x: &xs[..n],
+            w: &row.w[..n],
+            w_star: row.w_star,
+            repulsion: &row.repulsion[..n],
+            phi: &ps[..n],
+        });
     }
+}
+
+/// A [`Row`] of `n <= 4` robots by lanes, coordinates first (`x[d][i]`, `phi[d][i]`); lanes
+/// from `n` on are padding.
+#[derive(Debug, Clone, Copy)]
+pub struct LaneRow<'a, const D: usize> {
+    /// Robots.
+    pub n: usize,
+    /// Time, s.
+    pub t: Real,
+    /// Positions by coordinate.
+    pub x: &'a [[Real; 4]; D],
+    /// Virtual coordinates.
+    pub w: &'a [Real; 4],
+    /// The target.
+    pub w_star: Real,
+    /// Repulsion terms Kw D mu.
+    pub repulsion: &'a [Real; 4],
+    /// Path errors by coordinate.
+    pub phi: &'a [[Real; 4]; D],
 }
 
 impl Recorder for Frames {
@@ -158,22 +175,14 @@ impl Recorder for Frames {
     }
 
     #[inline(always)]
-    fn record_lanes<const D: usize>(
-        &mut self,
-        n: usize,
-        t: Real,
-        x: &[[Real; 4]; D],
-        w: &[Real; 4],
-        w_star: Real,
-        repulsion: &[Real; 4],
-        phi: &[[Real; 4]; D],
-    ) {
-        self.t.push(t);
-        self.w_star.push(w_star);
-        push_lanes::<1>(&mut self.w, &[*w], n);
-        push_lanes::<1>(&mut self.repulsion, &[*repulsion], n);
-        push_lanes(&mut self.x, x, n);
-        push_lanes(&mut self.path_error, phi, n);
+    fn record_lanes<const D: usize>(&mut self, row: &LaneRow<'_, D>) {
+        let n = row.n;
+        self.t.push(row.t);
+        self.w_star.push(row.w_star);
+        push_lanes::<1>(&mut self.w, &[*row.w], n);
+        push_lanes::<1>(&mut self.repulsion, &[*row.repulsion], n);
+        push_lanes(&mut self.x, row.x, n);
+        push_lanes(&mut self.path_error, row.phi, n);
     }
 }
 
