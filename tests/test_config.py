@@ -69,6 +69,22 @@ def test_builtins_round_trip_through_toml(name):
     np.testing.assert_array_equal(resolved.initial_state[1], w0)
 
 
+@pytest.mark.parametrize("name", platoon.builtin_scenarios())
+def test_scenarios_pickle_after_use(name):
+    """Scenarios travel to worker processes: pickling leaves out what is cached on them (the
+    Rust path, the initial state, simulate's memo) and the copy runs the same."""
+    import pickle
+    import warnings
+
+    sc = platoon.load_scenario(name).with_(steps=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        first = platoon.simulate(sc, progress=False)
+        again = pickle.loads(pickle.dumps(sc))
+        assert again.to_dict() == sc.to_dict()
+        np.testing.assert_array_equal(platoon.simulate(again, progress=False).x, first.x)
+
+
 def test_builtins_include_the_published_runs():
     names = platoon.builtin_scenarios()
     for n in ("reference-circle-2", "reference-circle-3", "reference-lissajous-3"):

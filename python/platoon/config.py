@@ -103,11 +103,25 @@ def _array(field_: str, value: Any, ndim: int) -> np.ndarray:
     return a
 
 
+class _PicklesFields:
+    """Pickles (and deep-copies) without the values cached on the instance (each
+    ``cached_property``: Rust objects, arrays and memos derived from the fields), which are
+    rebuilt on first use after loading: so scenarios travel to worker processes."""
+
+    def __getstate__(self) -> dict[str, Any]:
+        cls = type(self)
+        return {
+            k: v
+            for k, v in self.__dict__.items()
+            if not isinstance(getattr(cls, k, None), cached_property)
+        }
+
+
 # --------------------------------------------------------------------------- paths
 
 
 @dataclass(frozen=True)
-class PathSpec:
+class PathSpec(_PicklesFields):
     """Base of the path specs; each subclass is one ``[path] type``."""
 
     type: ClassVar[str] = ""
@@ -469,7 +483,7 @@ class Robots:
 
 
 @dataclass(frozen=True)
-class Scenario:
+class Scenario(_PicklesFields):
     """A whole run: path, gains, spacing, target, robots and stepping.
 
     ``steps`` steps of ``dt`` seconds with ``integrator`` (``"euler"``, the reference's step,
