@@ -127,7 +127,7 @@ impl<const D: usize> Field<D> {
                 let i0 = b * LANES;
                 let (f, df) = path.eval_lanes(&lanes_of(w, i0));
                 for j in 0..ux.len() {
-                    let (i, mu) = (i0 + j, hood.sum(i0 + j, w, period, &self.repulsion));
+                    let (i, mu) = (i0 + j, hood.sum(i0 + j));
                     (ux[j], uw[j], rep[j], phi[j]) = self.terms(x[i], w[i], f[j], df[j], w_star, period, mu);
                 }
             };
@@ -212,7 +212,7 @@ impl<const D: usize> Field<D> {
                 let (f, df) = path.eval_lanes(&lanes_of(w, i0));
                 for j in 0..xn.len() {
                     let i = i0 + j;
-                    let mu = hood.sum(i, w, period, &self.repulsion);
+                    let mu = hood.sum(i);
                     let (ux, uw, _, _) = self.terms(x[i], w[i], f[j], df[j], w_star, period, mu);
                     (xn[j], wn[j]) = euler_update(x[i], w[i], ux, uw, dt, period);
                     finite &= xn[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
@@ -268,13 +268,7 @@ impl<const D: usize> Field<D> {
                 }
                 let m = (w_next.len() - j0).min(WIDTH);
                 let wv = from_array(std::array::from_fn(|l| if l < m { w[i0 + l] } else { 0.0 }));
-                let mu = from_array(std::array::from_fn(|l| {
-                    if l < m {
-                        hood.sum(i0 + l, w, period, &self.repulsion)
-                    } else {
-                        0.0
-                    }
-                }));
+                let mu = from_array(std::array::from_fn(|l| if l < m { hood.sum(i0 + l) } else { 0.0 }));
                 let xv = simd::coordinates(&x[i0..i0 + m]);
                 let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));
                 let law = simd::terms(&g, &xv, wv, &fv, &dfv, w_star, period, mu);

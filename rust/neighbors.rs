@@ -82,6 +82,9 @@ pub struct Neighborhood {
     sorted: bool,
     /// Small platoons: every sum, computed in `prepare` pair by pair.
     sums: Vec<Real>,
+    /// Sorted platoons: every sum by logical position (0 at `start`), computed in `prepare`
+    /// (see [`Neighborhood::fill_sums`]).
+    by_position: Vec<Real>,
 }
 
 impl Neighborhood {
@@ -104,23 +107,169 @@ impl Neighborhood {
                 self.start = 0;
             }
         }
+        self.fill_sums(w, period, rep, parallel);
     }
 
-    /// mu_i of robot `i`: the sum over robots within R, walking the sorted order both ways
-    /// (or all pairs for small platoons). Requires [`Neighborhood::prepare`] on the same `w`.
-    #[inline(always)]
-    pub fn sum(&self, i: usize, w: &[Real], period: Option<Real>, rep: &Repulsion) -> Real {
-        if !self.sorted {
-            return self.sums[i];
+    /// Every robot's sum by logical position in the sorted order, in a pass over positions in
+    /// chunks: each chunk copies w of its positions (and 3 more on each side) into sorted order
+    /// first, so a robot's neighbours are its neighbours in memory. With AVX2, four positions per
+    /// vector: the terms of the two nearest robots on each side, masked beyond R, summed in the
+    /// walk's order (behind, then ahead, nearest first), so the same bits as
+    /// [`Neighborhood::walk`]; positions within 3 of the seam or the ends, ones whose third
+    /// neighbour on a side is still within R (crowded platoons) and ones with a neighbour at
+    /// exactly the same w (the push's direction then goes by index) take the walk.
+    fn fill_sums(&mut self, w: &[Real], period: Option<Real>, rep: &Repulsion, parallel: bool) {
+        let n = w.len();
+        let mut by_position = std::mem::take(&mut self.by_position);
+        by_position.resize(n, 0.0);
+        let this = &*self;
+        let fill = |l0: usize, out: &mut [Real]| {
+            // w of positions l0 - HALO .. l0 + len + HALO (within 0..n), in sorted order.
+            let first = l0.saturating_sub(HALO);
+            let end = (l0 + out.len() + HALO).min(n);
+            let (order, start) = (&this.order[..n], this.start);
+            let mut ws = [0.0; PAR_SCAN + 2 * HALO];
+            for (k, v) in ws[..end - first].iter_mut().enumerate() {
+                let l = first + k;
+                *v = w[order[if l + start >= n { l + start - n } else { l + start }] as usize];
+            }
+            this.sums_at(l0, out, &ws[..end - first], first, w, period, rep)
+        };
+        if parallel {
+            by_position.par_chunks_mut(PAR_SCAN).enumerate().for_each(|(c, out)| fill(c * PAR_SCAN, out));
+        } else {
+            for (c, out) in by_position.chunks_mut(PAR_SCAN).enumerate() {
+                fill(c * PAR_SCAN, out);
+            }
         }
-        // One copy of the walk per alpha function, without a match per neighbour.
+        self.by_position = by_position;
+    }
+
+    /// Sums of the logical positions `l0..l0 + out.len()` (see [`Neighborhood::fill_sums`]);
+    /// `ws[k]` is w at logical position `first + k`, for every position within [`HALO`] of them.
+    #[allow(clippy::too_many_arguments)]
+    fn sums_at(
+        &self,
+        l0: usize,
+        out: &mut [Real],
+        ws: &[Real],
+        first: usize,
+        w: &[Real],
+        period: Option<Real>,
+        rep: &Repulsion,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::available() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { self.sums_at_avx2(l0, out, ws, first, w, period, rep) };
+        }
+        let _ = (ws, first);
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = self.walk_position(l0 + j, w, period, rep);
+        }
+    }
+
+    /// The walk's sum for the robot at logical position `l`.
+    #[inline(always)]
+    fn walk_position(&self, l: usize, w: &[Real], period: Option<Real>, rep: &Repulsion) -> Real {
+        let n = w.len();
+        let q = if l + self.start >= n { l + self.start - n } else { l + self.start };
+        let i = self.order[q] as usize;
         match rep.kind {
             RepulsionKind::Bounded => self.walk(i, w, period, rep.big_r, |s| rep.alpha_bounded(s)),
             RepulsionKind::Paper => self.walk(i, w, period, rep.big_r, |s| rep.alpha_paper(s)),
         }
     }
 
-    /// The sorted walk of [`Neighborhood::sum`] with `alpha` on [0, R].
+    /// [`Neighborhood::sums_at`] four positions per AVX2 vector.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn sums_at_avx2(
+        &self,
+        l0: usize,
+        out: &mut [Real],
+        ws: &[Real],
+        first: usize,
+        w: &[Real],
+        period: Option<Real>,
+        rep: &Repulsion,
+    ) {
+        use crate::simd::{alpha_lanes, splat, to_array, WIDTH};
+        use std::arch::x86_64::*;
+        // Neighbours looked at per side: two summed, the third only to see that the walk
+        // would stop before it.
+        const K: usize = HALO;
+        let n = w.len();
+        let (big_r, zero, sign) = (splat(rep.big_r), splat(0.0), splat(-0.0));
+        let paper = rep.kind == RepulsionKind::Paper;
+        let mut j = 0;
+        while j < out.len() {
+            let l = l0 + j;
+            // Interior blocks only: all K neighbours on both sides exist, no seam between.
+            if l < K || l + WIDTH + K > n || j + WIDTH > out.len() {
+                out[j] = self.walk_position(l, w, period, rep);
+                j += 1;
+                continue;
+            }
+            let wi = _mm256_loadu_pd(ws[l - first..l - first + WIDTH].as_ptr());
+            let mut sum = zero;
+            let mut odd = _mm256_setzero_pd();
+            for side in 0..2 {
+                // The walk goes on while `!(d > R)` (NaN goes on, as there).
+                let mut on = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+                for k in 1..=K {
+                    let at = if side == 0 { l - k } else { l + k };
+                    let wk = _mm256_loadu_pd(ws[at - first..at - first + WIDTH].as_ptr());
+                    // (w_i - w_k) + 0 behind, (w_k - w_i) + 0 ahead: the walk's `+ off` only
+                    // turns a -0 into +0, and a zero difference is a tie, left to the walk.
+                    let gap = if side == 0 { _mm256_sub_pd(wi, wk) } else { _mm256_sub_pd(wk, wi) };
+                    on = _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_NGT_UQ>(gap, big_r));
+                    if k == K {
+                        odd = _mm256_or_pd(odd, on);
+                        break;
+                    }
+                    if _mm256_movemask_pd(on) == 0 {
+                        // Every lane's walk stopped here: nothing more to add on this side.
+                        break;
+                    }
+                    // Behind, d = gap; ahead, d = -gap (`term(k, -ahead)`).
+                    let d = if side == 0 { gap } else { _mm256_xor_pd(gap, sign) };
+                    odd = _mm256_or_pd(odd, _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_EQ_OQ>(d, zero)));
+                    let s = _mm256_andnot_pd(sign, d);
+                    let a = if paper { alpha_lanes::<true>(rep, s) } else { alpha_lanes::<false>(rep, s) };
+                    let dir = _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero));
+                    sum = _mm256_add_pd(sum, _mm256_and_pd(_mm256_mul_pd(a, dir), on));
+                }
+            }
+            let walk = _mm256_movemask_pd(odd);
+            let sums = to_array(sum);
+            for lane in 0..WIDTH {
+                out[j + lane] = if walk & (1 << lane) != 0 {
+                    self.walk_position(l + lane, w, period, rep)
+                } else {
+                    sums[lane]
+                };
+            }
+            j += WIDTH;
+        }
+    }
+
+    /// mu_i of robot `i`: the sum over robots within R (by the sorted order, or over all pairs
+    /// for small platoons), computed by the last [`Neighborhood::prepare`].
+    #[inline(always)]
+    pub fn sum(&self, i: usize) -> Real {
+        if !self.sorted {
+            return self.sums[i];
+        }
+        let (p, start, n) = (self.rank[i] as usize, self.start, self.by_position.len());
+        self.by_position[if p >= start { p - start } else { p + n - start }]
+    }
+
+    /// The sum of robot `i` walking the sorted order both ways from it, with `alpha` on [0, R].
     #[inline(always)]
     fn walk(
         &self,
@@ -200,7 +349,7 @@ pub fn repulsion_sums_sorted(
 ) {
     hood.prepare(w, period, rep, false);
     for (i, m) in mu.iter_mut().enumerate() {
-        *m = hood.sum(i, w, period, rep);
+        *m = hood.sum(i);
     }
 }
 
@@ -315,6 +464,10 @@ fn repair(
 /// Robots per parallel task of the order scans.
 const PAR_SCAN: usize = 8192;
 
+/// Neighbours per side the vectorised sums look at (two summed, the third tells whether the
+/// walk would go on), and so the margin of sorted w each chunk of positions copies.
+const HALO: usize = 3;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -388,6 +541,49 @@ mod tests {
     }
 
     #[test]
+    fn sums_by_position_equal_the_walk_bit_for_bit() {
+        // Spread platoons (one or two neighbours within R: the vector path) and crowded ones
+        // (the walk), ties and robots at the seam, both alpha forms, open and closed paths.
+        let mut seed = 7u64;
+        for (case, period) in [Some(TAU), None, Some(3.0)].into_iter().enumerate() {
+            for kind in [RepulsionKind::Bounded, RepulsionKind::Paper] {
+                for (n, radius) in [(400usize, 1.4), (1000, 1.4), (333, 2.6), (200, 6.0)] {
+                    let span = period.unwrap_or(4.0);
+                    let gap = span / n as f64;
+                    let rep = Repulsion::new(kind, 0.5 * gap, 0.1 * gap, radius * gap, 10.0).unwrap();
+                    let mut w: Vec<f64> = (0..n)
+                        .map(|i| -span / 2.0 + gap * (i as f64 + 0.3 * (lcg(&mut seed) - 0.5)))
+                        .collect();
+                    w[100] = w[101];
+                    w[150] = -0.0;
+                    w[151] = 0.0;
+                    if let Some(p) = period {
+                        w[0] = -p / 2.0;
+                        w[n - 1] = p / 2.0 - 1e-3 * gap;
+                    }
+                    // Scramble the storage order: positions and indices differ.
+                    for i in (1..n).rev() {
+                        w.swap(i, (lcg(&mut seed) * (i + 1) as f64) as usize);
+                    }
+                    let mut hood = Neighborhood::default();
+                    for parallel in [false, true] {
+                        hood.prepare(&w, period, &rep, parallel);
+                        assert!(hood.sorted);
+                        for l in 0..n {
+                            let (got, want) = (hood.by_position[l], hood.walk_position(l, &w, period, &rep));
+                            assert_eq!(
+                                got.to_bits(),
+                                want.to_bits(),
+                                "case {case} {kind:?} n {n} R {radius} pos {l}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn repaired_order_follows_a_platoon_across_the_seam() {
         // A platoon turning both ways, robots crossing the seam every step, a few swapping
         // places: the repaired circular order gives the brute-force sums each step.
@@ -406,7 +602,7 @@ mod tests {
                 repulsion_sums(&w, Some(TAU), &rep, &mut a);
                 hood.prepare(&w, Some(TAU), &rep, step % 2 == 0);
                 for (i, m) in b.iter_mut().enumerate() {
-                    *m = hood.sum(i, &w, Some(TAU), &rep);
+                    *m = hood.sum(i);
                 }
                 for i in 0..n {
                     assert!((a[i] - b[i]).abs() < 1e-12, "speed {speed} step {step} robot {i}");
