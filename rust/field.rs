@@ -232,10 +232,9 @@ impl<const D: usize> Field<D> {
         }
     }
 
-    /// [`Field::euler_into`]'s work on the robots from `first` on, four per AVX2 vector (the
-    /// neighbour walk stays per robot: a gathered, masked lane version measured no faster, its
-    /// eight gathers per four robots costing what the walk's well-predicted branches save):
-    /// the same operations in the same order, so the same bits.
+    /// [`Field::euler_into`]'s work on the robots from `first` on, four per AVX2 vector (their
+    /// neighbour sums as `prepare` left them): the same operations in the same order, so the
+    /// same bits.
     ///
     /// # Safety
     /// The CPU must support AVX2.

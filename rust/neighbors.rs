@@ -128,12 +128,10 @@ impl Neighborhood {
             let first = l0.saturating_sub(HALO);
             let end = (l0 + out.len() + HALO).min(n);
             let (order, start) = (&this.order[..n], this.start);
-            let mut ws = [0.0; PAR_SCAN + 2 * HALO];
-            for (k, v) in ws[..end - first].iter_mut().enumerate() {
-                let l = first + k;
-                *v = w[order[if l + start >= n { l + start - n } else { l + start }] as usize];
-            }
-            this.sums_at(l0, out, &ws[..end - first], first, w, period, rep)
+            let ws: Vec<Real> = (first..end)
+                .map(|l| w[order[if l + start >= n { l + start - n } else { l + start }] as usize])
+                .collect();
+            this.sums_at(l0, out, &ws, first, w, period, rep)
         };
         if parallel {
             by_position.par_chunks_mut(PAR_SCAN).enumerate().for_each(|(c, out)| fill(c * PAR_SCAN, out));
