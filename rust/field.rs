@@ -176,20 +176,20 @@ impl<const D: usize> Field<D> {
         (ux, uw, rep, e)
     }
 
-    /// One Euler step of the robots in a single pass (no velocity arrays): writes
-    /// x + dt u_x and wrap(w + wrap(dt u_w)) into `x_next`, `w_next`, exactly as
+    /// One Euler step of the robots in a single pass (no velocity arrays): moves every x to
+    /// x + dt u_x in place (no robot's field reads another's x) and writes wrap(w + wrap(dt u_w))
+    /// into `w_next` (the neighbours' w are read until the pass ends), exactly as
     /// [`Field::velocities`] followed by [`crate::integrate::euler_step`] would; returns
     /// whether every new value is finite. `hood` keeps the sorted order between steps.
     #[allow(clippy::too_many_arguments)]
     pub fn euler_into<P: Path<D> + ?Sized>(
         &self,
         path: &P,
-        x: &[Vector<D>],
+        x: &mut [Vector<D>],
         w: &[Real],
         w_star: Real,
         dt: Real,
         hood: &mut Neighborhood,
-        x_next: &mut [Vector<D>],
         w_next: &mut [Real],
         parallel: bool,
     ) -> bool {
@@ -198,37 +198,35 @@ impl<const D: usize> Field<D> {
         let hood = &*hood;
         #[cfg(target_arch = "x86_64")]
         let wide = crate::simd::available();
-        // The robots from `first` on, into `xn` and `wn`, in blocks of LANES (a chunk's
-        // length is a multiple of LANES but for the last).
-        let chunk = |first: usize, xn: &mut [Vector<D>], wn: &mut [Real]| {
+        // The robots from `first` on (`xs` their positions, `wn` their next w), in blocks of
+        // LANES (a chunk's length is a multiple of LANES but for the last).
+        let chunk = |first: usize, xs: &mut [Vector<D>], wn: &mut [Real]| {
             #[cfg(target_arch = "x86_64")]
             if wide {
                 // SAFETY: the CPU has AVX2 (`simd::available`).
-                return unsafe { self.euler_chunk_avx2(path, x, w, w_star, dt, hood, first, xn, wn) };
+                return unsafe { self.euler_chunk_avx2(path, xs, w, w_star, dt, hood, first, wn) };
             }
             let mut finite = true;
-            for (b, (xn, wn)) in xn.chunks_mut(LANES).zip(wn.chunks_mut(LANES)).enumerate() {
+            for (b, (xs, wn)) in xs.chunks_mut(LANES).zip(wn.chunks_mut(LANES)).enumerate() {
                 let i0 = first + b * LANES;
                 let (f, df) = path.eval_lanes(&lanes_of(w, i0));
-                for j in 0..xn.len() {
+                for j in 0..xs.len() {
                     let i = i0 + j;
-                    let mu = hood.sum(i);
-                    let (ux, uw, _, _) = self.terms(x[i], w[i], f[j], df[j], w_star, period, mu);
-                    (xn[j], wn[j]) = euler_update(x[i], w[i], ux, uw, dt, period);
-                    finite &= xn[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
+                    let (ux, uw, _, _) = self.terms(xs[j], w[i], f[j], df[j], w_star, period, hood.sum(i));
+                    (xs[j], wn[j]) = euler_update(xs[j], w[i], ux, uw, dt, period);
+                    finite &= xs[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
                 }
             }
             finite
         };
         if parallel {
-            x_next
-                .par_chunks_mut(PAR_CHUNK)
+            x.par_chunks_mut(PAR_CHUNK)
                 .zip(w_next.par_chunks_mut(PAR_CHUNK))
                 .enumerate()
-                .map(|(c, (xn, wn))| chunk(c * PAR_CHUNK, xn, wn))
+                .map(|(c, (xs, wn))| chunk(c * PAR_CHUNK, xs, wn))
                 .reduce(|| true, |a, b| a & b)
         } else {
-            chunk(0, x_next, w_next)
+            chunk(0, x, w_next)
         }
     }
 
@@ -244,13 +242,12 @@ impl<const D: usize> Field<D> {
     unsafe fn euler_chunk_avx2<P: Path<D> + ?Sized>(
         &self,
         path: &P,
-        x: &[Vector<D>],
+        xs: &mut [Vector<D>],
         w: &[Real],
         w_star: Real,
         dt: Real,
         hood: &Neighborhood,
         first: usize,
-        x_next: &mut [Vector<D>],
         w_next: &mut [Real],
     ) -> bool {
         use crate::simd::{self, from_array, to_array, WIDTH};
@@ -268,7 +265,7 @@ impl<const D: usize> Field<D> {
                 let m = (w_next.len() - j0).min(WIDTH);
                 let wv = from_array(std::array::from_fn(|l| if l < m { w[i0 + l] } else { 0.0 }));
                 let mu = from_array(std::array::from_fn(|l| if l < m { hood.sum(i0 + l) } else { 0.0 }));
-                let xv = simd::coordinates(&x[i0..i0 + m]);
+                let xv = simd::coordinates(&xs[j0..j0 + m]);
                 let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));
                 let law = simd::terms(&g, &xv, wv, &fv, &dfv, w_star, period, mu);
                 let (xv, wv, not_finite) = simd::euler_update(&xv, wv, &law.ux, law.uw, dt, period);
@@ -277,7 +274,7 @@ impl<const D: usize> Field<D> {
                 let (wa, xa) = (to_array(wv), xv.map(to_array));
                 for l in 0..m {
                     w_next[j0 + l] = wa[l];
-                    x_next[j0 + l] = Vector::<D>::from_fn(|d, _| xa[d][l]);
+                    xs[j0 + l] = Vector::<D>::from_fn(|d, _| xa[d][l]);
                 }
             }
         }

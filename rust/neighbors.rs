@@ -103,7 +103,7 @@ impl Neighborhood {
         match repair(w, &mut self.order, &mut self.rank, self.start, period.is_some(), parallel) {
             Some(start) => self.start = start,
             None => {
-                full_sort(w, &mut self.order, &mut self.rank);
+                full_sort(w, &mut self.order, &mut self.rank, parallel);
                 self.start = 0;
             }
         }
@@ -358,12 +358,18 @@ fn before(w: &[Real], a: Idx, b: Idx) -> bool {
     wa < wb || (wa == wb && a < b)
 }
 
-/// Sorts every robot by w, ties by index, and rebuilds the rank table.
-fn full_sort(w: &[Real], order: &mut Vec<Idx>, rank: &mut Vec<Idx>) {
+/// Sorts every robot by w, ties by index (a total order: the same result serial or in
+/// parallel), and rebuilds the rank table.
+fn full_sort(w: &[Real], order: &mut Vec<Idx>, rank: &mut Vec<Idx>, parallel: bool) {
     let n = w.len();
     order.clear();
     order.extend(0..n as Idx);
-    order.sort_unstable_by(|&a, &b| w[a as usize].total_cmp(&w[b as usize]).then(a.cmp(&b)));
+    let by_w = |a: &Idx, b: &Idx| w[*a as usize].total_cmp(&w[*b as usize]).then(a.cmp(b));
+    if parallel {
+        order.par_sort_unstable_by(by_w);
+    } else {
+        order.sort_unstable_by(by_w);
+    }
     rank.resize(n, 0);
     for (p, &i) in order.iter().enumerate() {
         rank[i as usize] = p as Idx;

@@ -218,8 +218,9 @@ pub struct PointSim<const D: usize> {
     vel: Velocities<D>,
     vel_valid: bool,
     rk4: Rk4Scratch<D>,
-    /// The next state of a fused Euler step (large platoons), swapped with the state.
-    next: (Vec<Vector<D>>, Vec<Real>),
+    /// The next w of a fused Euler step (large platoons), swapped with the state's (x is
+    /// updated in place).
+    next_w: Vec<Real>,
     parallel: bool,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
@@ -281,7 +282,7 @@ where
             vel: Velocities::new(n),
             vel_valid: false,
             rk4: if spec.integrator == Integrator::Rk4 { Rk4Scratch::new(n) } else { Rk4Scratch::default() },
-            next: (Vec::new(), Vec::new()),
+            next_w: Vec::new(),
             parallel: n >= PARALLEL_MIN_ROBOTS && spec.threads != Some(1),
             pool: match spec.threads {
                 Some(0) => {
@@ -430,22 +431,19 @@ where
         for _ in 0..steps {
             if self.integrator == Integrator::Euler && self.step % every != 0 {
                 // Not recorded: one pass straight to the next state.
-                let (xn, wn) = &mut self.next;
-                xn.resize(self.state.x.len(), Vector::<D>::zeros());
+                let wn = &mut self.next_w;
                 wn.resize(self.state.w.len(), 0.0);
-                let s = &self.state;
+                let s = &mut self.state;
                 let ok = self.field.euler_into(
                     path,
-                    &s.x,
+                    &mut s.x,
                     &s.w,
                     s.target.w_star,
                     self.dt,
                     &mut self.vel.hood,
-                    xn,
                     wn,
                     self.parallel,
                 );
-                std::mem::swap(&mut self.state.x, xn);
                 std::mem::swap(&mut self.state.w, wn);
                 self.state.target.w_star = self.state.target.advanced(self.dt);
                 self.vel_valid = false;
@@ -892,8 +890,13 @@ mod tests {
         let gap = 2.0 * PI / n as f64;
         let w0: Vec<f64> =
             (0..n).map(|i| -PI + gap * i as f64 + 0.3 * gap * ((i * 7919) % 13) as f64 / 13.0).collect();
-        let x0: Vec<f64> = w0.iter().flat_map(|w| [2.1 * w.cos(), 1.9 * w.sin()]).collect();
-        for integrator in [Integrator::Euler, Integrator::Rk4] {
+        // Robots numbered out of order too: the first step sorts them from scratch.
+        let scrambled: Vec<f64> = (0..n).map(|i| w0[(i * 2311) % n]).collect();
+        for (integrator, w0) in
+            [(Integrator::Euler, &w0), (Integrator::Rk4, &w0), (Integrator::Euler, &scrambled)]
+        {
+            let w0 = w0.clone();
+            let x0: Vec<f64> = w0.iter().flat_map(|w| [2.1 * w.cos(), 1.9 * w.sin()]).collect();
             let mut s = spec(circle(2.0), x0.clone(), w0.clone(), integrator);
             (s.d_opt, s.r, s.r_top, s.big_r) = (0.9 * gap, 0.5 * gap, 0.1 * gap, 1.35 * gap);
             let runs: Vec<Frames> = [Some(1), Some(2), None]
