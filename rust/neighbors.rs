@@ -465,8 +465,9 @@ fn repair(
     Some(start)
 }
 
-/// Robots per parallel task of the order scans.
-const PAR_SCAN: usize = 8192;
+/// Positions per parallel task of the order scans and the sums (small enough that 10^4 robots
+/// still split evenly over a few threads).
+const PAR_SCAN: usize = 2048;
 
 /// Neighbours per side the vectorised sums look at (two summed, the third tells whether the
 /// walk would go on), and so the margin of sorted w each chunk of positions copies.
