@@ -22,10 +22,11 @@ pub(crate) fn available() -> bool {
     std::arch::is_x86_feature_detected!("avx2")
 }
 
+/// `v` in every lane (a plain copy: one broadcast instruction once inlined into AVX2 code, and
+/// no AVX instruction of its own, so safe to call anywhere).
 #[inline(always)]
 pub(crate) fn splat(v: Real) -> __m256d {
-    // SAFETY: AVX is implied by the AVX2 every caller is compiled for.
-    unsafe { _mm256_set1_pd(v) }
+    from_array([v; WIDTH])
 }
 
 #[inline(always)]

@@ -194,7 +194,9 @@ const LANE_ROW: usize = 4;
 /// keeping `n`: the rest is spare capacity, overwritten by the next row.
 #[inline(always)]
 fn push_lanes<const D: usize>(v: &mut Vec<Real>, lanes: &[[Real; LANE_ROW]; D], n: usize) {
-    debug_assert!(n <= LANE_ROW);
+    // The row buffer below holds up to 3 coordinates per robot (paths are 2-D or 3-D).
+    const { assert!(D <= 3) };
+    assert!(n <= LANE_ROW);
     v.reserve(LANE_ROW * D);
     let row: [Real; LANE_ROW * 3] =
         std::array::from_fn(|k| if k < LANE_ROW * D { lanes[k % D][k / D] } else { 0.0 });
