@@ -127,10 +127,8 @@ impl Neighborhood {
             // w of positions l0 - HALO .. l0 + len + HALO (within 0..n), in sorted order.
             let first = l0.saturating_sub(HALO);
             let end = (l0 + out.len() + HALO).min(n);
-            let (order, start) = (&this.order[..n], this.start);
-            let ws: Vec<Real> = (first..end)
-                .map(|l| w[order[if l + start >= n { l + start - n } else { l + start }] as usize])
-                .collect();
+            let ws: Vec<Real> =
+                (first..end).map(|l| w[this.order[physical(l, this.start, n)] as usize]).collect();
             this.sums_at(l0, out, &ws, first, w, period, rep)
         };
         if parallel {
@@ -170,9 +168,7 @@ impl Neighborhood {
     /// The walk's sum for the robot at logical position `l`.
     #[inline(always)]
     fn walk_position(&self, l: usize, w: &[Real], period: Option<Real>, rep: &Repulsion) -> Real {
-        let n = w.len();
-        let q = if l + self.start >= n { l + self.start - n } else { l + self.start };
-        let i = self.order[q] as usize;
+        let i = self.order[physical(l, self.start, w.len())] as usize;
         match rep.kind {
             RepulsionKind::Bounded => self.walk(i, w, period, rep.big_r, |s| rep.alpha_bounded(s)),
             RepulsionKind::Paper => self.walk(i, w, period, rep.big_r, |s| rep.alpha_paper(s)),
@@ -263,8 +259,7 @@ impl Neighborhood {
         if !self.sorted {
             return self.sums[i];
         }
-        let (p, start, n) = (self.rank[i] as usize, self.start, self.by_position.len());
-        self.by_position[if p >= start { p - start } else { p + n - start }]
+        self.by_position[logical(self.rank[i] as usize, self.start, self.by_position.len())]
     }
 
     /// The sum of robot `i` walking the sorted order both ways from it, with `alpha` on [0, R].
@@ -351,6 +346,27 @@ pub fn repulsion_sums_sorted(
     }
 }
 
+/// The position in the order array of logical position `l` (0 at `start`) of a circular order
+/// of `n`, and back.
+#[inline(always)]
+fn physical(l: usize, start: usize, n: usize) -> usize {
+    if l + start >= n {
+        l + start - n
+    } else {
+        l + start
+    }
+}
+
+/// See [`physical`].
+#[inline(always)]
+fn logical(p: usize, start: usize, n: usize) -> usize {
+    if p >= start {
+        p - start
+    } else {
+        p + n - start
+    }
+}
+
 /// Whether robot `a` sorts before robot `b`: by w, ties by index.
 #[inline(always)]
 fn before(w: &[Real], a: Idx, b: Idx) -> bool {
@@ -430,14 +446,13 @@ fn repair(
     // Insertion sort in logical positions (0 at `start`) visiting only what can have changed:
     // after a position whose robot moved, the next one (its predecessor changed); otherwise
     // the next out-of-place one.
-    let phys = |l: usize| if l + start >= n { l + start - n } else { l + start };
-    let mut logical: Vec<usize> =
-        bad.iter().map(|&m| if m >= start { m - start } else { m + n - start }).collect();
-    logical.sort_unstable();
+    let phys = |l: usize| physical(l, start, n);
+    let mut out_of_place: Vec<usize> = bad.iter().map(|&m| logical(m, start, n)).collect();
+    out_of_place.sort_unstable();
     let budget = 4 * n;
     let mut moves = 0usize;
     let mut next = 0usize;
-    for &m in &logical {
+    for &m in &out_of_place {
         if m < next {
             continue;
         }

@@ -98,35 +98,6 @@ impl Repulsion {
         }
     }
 
-    /// [`Repulsion::alpha_bounded`], same bits, with the middle piece computed whatever `s`
-    /// and then selected: branch-free, for loops the compiler should vectorise.
-    #[inline(always)]
-    pub fn alpha_bounded_select(&self, s: Real) -> Real {
-        let (r, big_r) = (self.r, self.big_r);
-        let middle = (big_r - s) / ((s - self.r_top) * (big_r - r)) * (r - self.r_top);
-        if s > big_r {
-            0.0
-        } else if s <= r {
-            1.0
-        } else {
-            middle
-        }
-    }
-
-    /// [`Repulsion::alpha_paper`], same bits, branch-free (see [`Repulsion::alpha_bounded_select`]).
-    #[inline(always)]
-    pub fn alpha_paper_select(&self, s: Real) -> Real {
-        let (r, big_r) = (self.r, self.big_r);
-        let middle = (1.0 / (s - r) - 1.0 / (big_r - r)).min(self.alpha_max);
-        if s > big_r {
-            0.0
-        } else if s <= r {
-            self.alpha_max
-        } else {
-            middle
-        }
-    }
-
     /// The coordination gain C that balances attraction and repulsion at spacing `d_opt`:
     /// C (N - 1) d_opt / 2 = D alpha(d_opt) (thesis 5.2.2, general form); C = 1 for one robot.
     ///

@@ -22,8 +22,9 @@ use crate::sim::point::{LaneRow, Recorder};
 use crate::simd::{self, alpha_lanes, from_array, mask, splat, to_array, wrap_lanes};
 use std::arch::x86_64::*;
 
-/// Robots (lanes) of the loop: one AVX2 vector of f64.
+/// Robots (lanes) of the loop: one AVX2 vector of f64, one [`LaneRow`] when recorded.
 pub(crate) const WIDTH: usize = simd::WIDTH;
+const _: () = assert!(WIDTH == crate::sim::point::LANE_ROW);
 
 /// What the loop left: the step reached and whether every value stayed finite.
 pub(crate) struct Done {

@@ -126,8 +126,8 @@ pub trait Recorder {
     /// One recorded state of up to 4 robots held by lanes, as the small-platoon loop holds it.
     #[inline(always)]
     fn record_lanes<const D: usize>(&mut self, row: &LaneRow<'_, D>) {
-        let xs: [Vector<D>; 4] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| row.x[d][l]));
-        let ps: [Vector<D>; 4] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| row.phi[d][l]));
+        let xs: [Vector<D>; LANE_ROW] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| row.x[d][l]));
+        let ps: [Vector<D>; LANE_ROW] = std::array::from_fn(|l| Vector::<D>::from_fn(|d, _| row.phi[d][l]));
         let n = row.n;
         self.record(&Row {
             t: row.t,
@@ -140,7 +140,7 @@ pub trait Recorder {
     }
 }
 
-/// A [`Row`] of `n <= 4` robots by lanes, coordinates first (`x[d][i]`, `phi[d][i]`); lanes
+/// A [`Row`] of `n <= LANE_ROW` robots by lanes, coordinates first (`x[d][i]`, `phi[d][i]`); lanes
 /// from `n` on are padding.
 #[derive(Debug, Clone, Copy)]
 pub struct LaneRow<'a, const D: usize> {
@@ -149,15 +149,15 @@ pub struct LaneRow<'a, const D: usize> {
     /// Time, s.
     pub t: Real,
     /// Positions by coordinate.
-    pub x: &'a [[Real; 4]; D],
+    pub x: &'a [[Real; LANE_ROW]; D],
     /// Virtual coordinates.
-    pub w: &'a [Real; 4],
+    pub w: &'a [Real; LANE_ROW],
     /// The target.
     pub w_star: Real,
     /// Repulsion terms Kw D mu.
-    pub repulsion: &'a [Real; 4],
+    pub repulsion: &'a [Real; LANE_ROW],
     /// Path errors by coordinate.
-    pub phi: &'a [[Real; 4]; D],
+    pub phi: &'a [[Real; LANE_ROW]; D],
 }
 
 impl Recorder for Frames {
@@ -186,8 +186,8 @@ impl Recorder for Frames {
     }
 }
 
-/// Robots per [`Recorder::record_lanes`] row.
-const LANE_ROW: usize = 4;
+/// Robots per [`Recorder::record_lanes`] row: the lane loop's width.
+pub const LANE_ROW: usize = 4;
 
 /// Appends the first `n` robots of `lanes` (coordinates first) to `v` robot by robot, writing
 /// all [`LANE_ROW`] robots' values (a few fixed-size stores instead of a loop of `n`) but
