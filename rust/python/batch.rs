@@ -1,5 +1,6 @@
 //! `platoon._core.Batch`: rollouts advanced together, writing into numpy arrays in place.
 
+use super::convert::shaped;
 use super::simulation::PySimulation;
 use crate::sim::{Batch, Out, SummarySpec};
 use crate::CoreError;
@@ -187,8 +188,8 @@ impl PyBatch {
             ws.push(sws);
         }
         Ok((
-            x.into_pyarray(py).reshape([b, n, d])?.into_any(),
-            w.into_pyarray(py).reshape([b, n])?.into_any(),
+            shaped(py, x, &[b, n, d])?.into_any(),
+            shaped(py, w, &[b, n])?.into_any(),
             ws.into_pyarray(py).into_any(),
         ))
     }

@@ -1,8 +1,9 @@
 //! Conversions between Python values and the core's types.
 
 use crate::CoreError;
-use numpy::{PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{ndarray, Element, IntoPyArray, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::conversion::FromPyObjectOwned;
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -199,4 +200,16 @@ pub fn array_vec(
         Err(_) => a.as_array().iter().copied().collect(),
     };
     Ok((data, got))
+}
+
+/// Moves `v` into a numpy array of `shape` without copying: the Vec becomes the array's buffer,
+/// already in its final shape (`into_pyarray` then `reshape` would make a second array object).
+pub fn shaped<'py, T: Element>(
+    py: Python<'py>,
+    v: Vec<T>,
+    shape: &[usize],
+) -> PyResult<Bound<'py, PyArrayDyn<T>>> {
+    ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(shape), v)
+        .map(|a| a.into_pyarray(py))
+        .map_err(|e| PyRuntimeError::new_err(format!("recorded arrays of the wrong size: {e}")))
 }

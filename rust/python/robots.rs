@@ -1,6 +1,6 @@
 //! `platoon._core.RobotSimulation`: the robot mode, advanced in chunks with the GIL released.
 
-use super::convert::{array_vec, Fields};
+use super::convert::{array_vec, shaped, Fields};
 use super::simulation::PySimulation;
 use super::world::{body, laser, obstacle};
 use crate::robot::{
@@ -8,7 +8,7 @@ use crate::robot::{
 };
 use crate::sim::{Mode, RobotFrames, RobotSim, RobotSimSpec};
 use crate::CoreError;
-use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArrayDyn};
+use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
@@ -81,14 +81,14 @@ fn frames_to_dict<'py>(
     let scans = f.scan_t.len();
     let out = PyDict::new(py);
     out.set_item("t", f.t.into_pyarray(py))?;
-    out.set_item("pose", f.pose.into_pyarray(py).reshape([rows, n, 3])?)?;
-    out.set_item("goal", f.goal.into_pyarray(py).reshape([rows, n, 2])?)?;
-    out.set_item("cmd", f.cmd.into_pyarray(py).reshape([rows, n, 2])?)?;
-    out.set_item("w", f.w.into_pyarray(py).reshape([rows, n])?)?;
+    out.set_item("pose", shaped(py, f.pose, &[rows, n, 3])?)?;
+    out.set_item("goal", shaped(py, f.goal, &[rows, n, 2])?)?;
+    out.set_item("cmd", shaped(py, f.cmd, &[rows, n, 2])?)?;
+    out.set_item("w", shaped(py, f.w, &[rows, n])?)?;
     out.set_item("w_star", f.w_star.into_pyarray(py))?;
-    out.set_item("repulsion", f.repulsion.into_pyarray(py).reshape([rows, n])?)?;
-    out.set_item("path_error", f.path_error.into_pyarray(py).reshape([rows, n, 2])?)?;
-    out.set_item("scan", f.scan.into_pyarray(py).reshape([scans, n, samples])?)?;
+    out.set_item("repulsion", shaped(py, f.repulsion, &[rows, n])?)?;
+    out.set_item("path_error", shaped(py, f.path_error, &[rows, n, 2])?)?;
+    out.set_item("scan", shaped(py, f.scan, &[scans, n, samples])?)?;
     out.set_item("scan_t", f.scan_t.into_pyarray(py))?;
     Ok(out)
 }

@@ -1,13 +1,12 @@
 //! `platoon._core.Simulation`: a point-robot DGVF run, advanced in chunks with the GIL released.
 
-use super::convert::array_vec;
+use super::convert::{array_vec, shaped};
 use super::path::PyPath;
 use crate::integrate::Integrator;
 use crate::repulsion::RepulsionKind;
 use crate::sim::{AnyPointSim, Frames, PointSimSpec};
 use crate::CoreError;
-use numpy::{ndarray, IntoPyArray, PyReadonlyArrayDyn};
-use pyo3::exceptions::PyRuntimeError;
+use numpy::{IntoPyArray, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -20,20 +19,13 @@ pub struct PySimulation {
 
 fn frames_to_dict<'py>(py: Python<'py>, f: Frames) -> PyResult<Bound<'py, PyDict>> {
     let (rows, n, d) = (f.rows(), f.robots, f.dim);
-    // Each Vec becomes the array's buffer as it is, already in its final shape (a reshape
-    // would make a second array object per array).
-    let shaped = |v: Vec<f64>, shape: &[usize]| {
-        ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(shape), v)
-            .map(|a| a.into_pyarray(py))
-            .map_err(|e| PyRuntimeError::new_err(format!("recorded frames of the wrong size: {e}")))
-    };
     let out = PyDict::new(py);
     out.set_item("t", f.t.into_pyarray(py))?;
-    out.set_item("x", shaped(f.x, &[rows, n, d])?)?;
-    out.set_item("w", shaped(f.w, &[rows, n])?)?;
+    out.set_item("x", shaped(py, f.x, &[rows, n, d])?)?;
+    out.set_item("w", shaped(py, f.w, &[rows, n])?)?;
     out.set_item("w_star", f.w_star.into_pyarray(py))?;
-    out.set_item("repulsion", shaped(f.repulsion, &[rows, n])?)?;
-    out.set_item("path_error", shaped(f.path_error, &[rows, n, d])?)?;
+    out.set_item("repulsion", shaped(py, f.repulsion, &[rows, n])?)?;
+    out.set_item("path_error", shaped(py, f.path_error, &[rows, n, d])?)?;
     Ok(out)
 }
 
