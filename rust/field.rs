@@ -263,7 +263,7 @@ impl<const D: usize> Field<D> {
                     break;
                 }
                 let m = (w_next.len() - j0).min(WIDTH);
-                let wv = from_array(std::array::from_fn(|l| if l < m { w[i0 + l] } else { 0.0 }));
+                let wv = simd::padded(&w[i0..i0 + m]);
                 let mu = from_array(std::array::from_fn(|l| if l < m { hood.sum(i0 + l) } else { 0.0 }));
                 let xv = simd::coordinates(&xs[j0..j0 + m]);
                 let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));

@@ -103,6 +103,12 @@ pub(crate) unsafe fn alpha_lanes<const PAPER: bool>(rep: &Repulsion, s: __m256d)
     _mm256_blendv_pd(a, splat(0.0), _mm256_cmp_pd::<_CMP_GT_OQ>(s, big_r))
 }
 
+/// Up to [`WIDTH`] values in lanes (missing lanes 0).
+#[inline(always)]
+pub(crate) fn padded(v: &[Real]) -> __m256d {
+    from_array(std::array::from_fn(|l| if l < v.len() { v[l] } else { 0.0 }))
+}
+
 /// `v[l][d]` of up to [`WIDTH`] vectors by coordinate: lane l of entry d (missing lanes 0).
 #[inline(always)]
 pub(crate) fn coordinates<const D: usize>(v: &[Vector<D>]) -> [__m256d; D] {

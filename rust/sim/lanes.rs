@@ -172,9 +172,7 @@ unsafe fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Re
     let period = path.period();
     let mut target = state.target;
     // Padding lanes hold robot-free zeros; they never reach a sum or the state.
-    let mut w = from_array(std::array::from_fn(|l| if l < n { state.w[l] } else { 0.0 }));
-    let mut x: [__m256d; D] =
-        std::array::from_fn(|d| from_array(std::array::from_fn(|l| if l < n { state.x[l][d] } else { 0.0 })));
+    let (mut w, mut x) = (simd::padded(&state.w), simd::coordinates(&state.x));
     let valid: [bool; WIDTH] = std::array::from_fn(|l| l < n);
     let robots = mask(valid);
     let pairs = [mask([n > 1, n > 2, n > 3, n > 2]), mask([n > 3, n > 3, false, false])];
