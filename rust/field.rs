@@ -1,6 +1,5 @@
 //! The DGVF law: the velocity of every robot and of its virtual coordinate.
 
-use crate::integrate::euler_update;
 use crate::math::{lanes_of, wrapped_diff, Real, Vector, LANES};
 use crate::neighbors::Neighborhood;
 use crate::path::{Builtin, Dispatch, Path, PathVisitor};
@@ -174,111 +173,6 @@ impl<const D: usize> Field<D> {
         // The path term last: it waits on the path's evaluation, the others do not.
         let uw = (g.speed - g.c * g.kw * wrapped_diff(w, w_star, period) + rep) + kphi.dot(&df);
         (ux, uw, rep, e)
-    }
-
-    /// One Euler step of the robots in a single pass (no velocity arrays): moves every x to
-    /// x + dt u_x in place (no robot's field reads another's x) and writes wrap(w + wrap(dt u_w))
-    /// into `w_next` (the neighbours' w are read until the pass ends), exactly as
-    /// [`Field::velocities`] followed by [`crate::integrate::euler_step`] would; returns
-    /// whether every new value is finite. `hood` keeps the sorted order between steps.
-    #[allow(clippy::too_many_arguments)]
-    pub fn euler_into<P: Path<D> + ?Sized>(
-        &self,
-        path: &P,
-        x: &mut [Vector<D>],
-        w: &[Real],
-        w_star: Real,
-        dt: Real,
-        hood: &mut Neighborhood,
-        w_next: &mut [Real],
-        parallel: bool,
-    ) -> bool {
-        let period = self.period();
-        hood.prepare(w, period, &self.repulsion, parallel);
-        let hood = &*hood;
-        #[cfg(target_arch = "x86_64")]
-        let wide = crate::simd::available();
-        // The robots from `first` on (`xs` their positions, `wn` their next w), in blocks of
-        // LANES (a chunk's length is a multiple of LANES but for the last).
-        let chunk = |first: usize, xs: &mut [Vector<D>], wn: &mut [Real]| {
-            #[cfg(target_arch = "x86_64")]
-            if wide {
-                // SAFETY: the CPU has AVX2 (`simd::available`).
-                return unsafe { self.euler_chunk_avx2(path, xs, w, w_star, dt, hood, first, wn) };
-            }
-            let mut finite = true;
-            for (b, (xs, wn)) in xs.chunks_mut(LANES).zip(wn.chunks_mut(LANES)).enumerate() {
-                let i0 = first + b * LANES;
-                let (f, df) = path.eval_lanes(&lanes_of(w, i0));
-                for j in 0..xs.len() {
-                    let i = i0 + j;
-                    let (ux, uw, _, _) = self.terms(xs[j], w[i], f[j], df[j], w_star, period, hood.sum(i));
-                    (xs[j], wn[j]) = euler_update(xs[j], w[i], ux, uw, dt, period);
-                    finite &= xs[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
-                }
-            }
-            finite
-        };
-        if parallel {
-            x.par_chunks_mut(PAR_CHUNK)
-                .zip(w_next.par_chunks_mut(PAR_CHUNK))
-                .enumerate()
-                .map(|(c, (xs, wn))| chunk(c * PAR_CHUNK, xs, wn))
-                .reduce(|| true, |a, b| a & b)
-        } else {
-            chunk(0, x, w_next)
-        }
-    }
-
-    /// [`Field::euler_into`]'s work on the robots from `first` on, four per AVX2 vector (their
-    /// neighbour sums as `prepare` left them): the same operations in the same order, so the
-    /// same bits.
-    ///
-    /// # Safety
-    /// The CPU must support AVX2.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn euler_chunk_avx2<P: Path<D> + ?Sized>(
-        &self,
-        path: &P,
-        xs: &mut [Vector<D>],
-        w: &[Real],
-        w_star: Real,
-        dt: Real,
-        hood: &Neighborhood,
-        first: usize,
-        w_next: &mut [Real],
-    ) -> bool {
-        use crate::simd::{self, from_array, to_array, WIDTH};
-        use std::arch::x86_64::*;
-        let period = path.period();
-        let g = self.gains;
-        let mut bad = _mm256_setzero_pd();
-        for b in (0..w_next.len()).step_by(LANES) {
-            let (f, df) = path.eval_lanes_inline(&lanes_of(w, first + b));
-            for h in (0..LANES).step_by(WIDTH) {
-                let (j0, i0) = (b + h, first + b + h);
-                if j0 >= w_next.len() {
-                    break;
-                }
-                let m = (w_next.len() - j0).min(WIDTH);
-                let wv = simd::padded(&w[i0..i0 + m]);
-                let mu = from_array(std::array::from_fn(|l| if l < m { hood.sum(i0 + l) } else { 0.0 }));
-                let xv = simd::coordinates(&xs[j0..j0 + m]);
-                let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));
-                let law = simd::terms(&g, &xv, wv, &fv, &dfv, w_star, period, mu);
-                let (xv, wv, not_finite) = simd::euler_update(&xv, wv, &law.ux, law.uw, dt, period);
-                let valid = simd::mask(std::array::from_fn(|l| l < m));
-                bad = _mm256_or_pd(bad, _mm256_and_pd(not_finite, valid));
-                let (wa, xa) = (to_array(wv), xv.map(to_array));
-                for l in 0..m {
-                    w_next[j0 + l] = wa[l];
-                    xs[j0 + l] = Vector::<D>::from_fn(|d, _| xa[d][l]);
-                }
-            }
-        }
-        _mm256_movemask_pd(bad) == 0
     }
 }
 

@@ -41,7 +41,7 @@ pub fn repulsion_sums(w: &[Real], period: Option<Real>, rep: &Repulsion, mu: &mu
 
 /// A robot index or position in the sorted order: 32 bits, half the memory traffic of
 /// `usize` in the walks over large platoons (which are at most `Idx::MAX` robots).
-type Idx = u32;
+pub(crate) type Idx = u32;
 
 /// Adds mu_i for every robot into `mu` (zeroed by the caller), each pair once: alpha and the
 /// direction are antisymmetric in (i, k), and robot i still receives its terms in ascending k,
@@ -168,11 +168,15 @@ impl Neighborhood {
     /// The walk's sum for the robot at logical position `l`.
     #[inline(always)]
     fn walk_position(&self, l: usize, w: &[Real], period: Option<Real>, rep: &Repulsion) -> Real {
-        let i = self.order[physical(l, self.start, w.len())] as usize;
-        match rep.kind {
-            RepulsionKind::Bounded => self.walk(i, w, period, rep.big_r, |s| rep.alpha_bounded(s)),
-            RepulsionKind::Paper => self.walk(i, w, period, rep.big_r, |s| rep.alpha_paper(s)),
-        }
+        let (order, n) = (&self.order[..w.len()], w.len());
+        walk(
+            physical(l, self.start, n),
+            self.start,
+            n,
+            |q| (order[q] as usize, w[order[q] as usize]),
+            period,
+            rep,
+        )
     }
 
     /// [`Neighborhood::sums_at`] four positions per AVX2 vector.
@@ -192,54 +196,18 @@ impl Neighborhood {
         period: Option<Real>,
         rep: &Repulsion,
     ) {
-        use crate::simd::{alpha_lanes, splat, to_array, WIDTH};
-        use std::arch::x86_64::*;
-        // Neighbours looked at per side: two summed, the third only to see that the walk
-        // would stop before it.
-        const K: usize = HALO;
+        use crate::simd::{to_array, WIDTH};
         let n = w.len();
-        let (big_r, zero, sign) = (splat(rep.big_r), splat(0.0), splat(-0.0));
-        let paper = rep.kind == RepulsionKind::Paper;
         let mut j = 0;
         while j < out.len() {
             let l = l0 + j;
-            // Interior blocks only: all K neighbours on both sides exist, no seam between.
-            if l < K || l + WIDTH + K > n || j + WIDTH > out.len() {
+            // Interior blocks only: all HALO neighbours on both sides exist, no seam between.
+            if l < HALO || l + WIDTH + HALO > n || j + WIDTH > out.len() {
                 out[j] = self.walk_position(l, w, period, rep);
                 j += 1;
                 continue;
             }
-            let wi = _mm256_loadu_pd(ws[l - first..l - first + WIDTH].as_ptr());
-            let mut sum = zero;
-            let mut odd = _mm256_setzero_pd();
-            for side in 0..2 {
-                // The walk goes on while `!(d > R)` (NaN goes on, as there).
-                let mut on = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
-                for k in 1..=K {
-                    let at = if side == 0 { l - k } else { l + k };
-                    let wk = _mm256_loadu_pd(ws[at - first..at - first + WIDTH].as_ptr());
-                    // (w_i - w_k) + 0 behind, (w_k - w_i) + 0 ahead: the walk's `+ off` only
-                    // turns a -0 into +0, and a zero difference is a tie, left to the walk.
-                    let gap = if side == 0 { _mm256_sub_pd(wi, wk) } else { _mm256_sub_pd(wk, wi) };
-                    on = _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_NGT_UQ>(gap, big_r));
-                    if k == K {
-                        odd = _mm256_or_pd(odd, on);
-                        break;
-                    }
-                    if _mm256_movemask_pd(on) == 0 {
-                        // Every lane's walk stopped here: nothing more to add on this side.
-                        break;
-                    }
-                    // Behind, d = gap; ahead, d = -gap (`term(k, -ahead)`).
-                    let d = if side == 0 { gap } else { _mm256_xor_pd(gap, sign) };
-                    odd = _mm256_or_pd(odd, _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_EQ_OQ>(d, zero)));
-                    let s = _mm256_andnot_pd(sign, d);
-                    let a = if paper { alpha_lanes::<true>(rep, s) } else { alpha_lanes::<false>(rep, s) };
-                    let dir = _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero));
-                    sum = _mm256_add_pd(sum, _mm256_and_pd(_mm256_mul_pd(a, dir), on));
-                }
-            }
-            let walk = _mm256_movemask_pd(odd);
+            let (sum, walk) = sums_lanes(ws, l - first, rep);
             let sums = to_array(sum);
             for lane in 0..WIDTH {
                 out[j + lane] = if walk & (1 << lane) != 0 {
@@ -252,6 +220,14 @@ impl Neighborhood {
         }
     }
 
+    /// The robots in sorted order, from the smallest w (after a [`Neighborhood::prepare`] of
+    /// a sorted platoon).
+    #[cfg(test)]
+    pub(crate) fn logical_order(&self) -> Vec<usize> {
+        let n = self.order.len();
+        (0..n).map(|l| self.order[physical(l, self.start, n)] as usize).collect()
+    }
+
     /// mu_i of robot `i`: the sum over robots within R (by the sorted order, or over all pairs
     /// for small platoons), computed by the last [`Neighborhood::prepare`].
     #[inline(always)]
@@ -261,75 +237,147 @@ impl Neighborhood {
         }
         self.by_position[logical(self.rank[i] as usize, self.start, self.by_position.len())]
     }
+}
 
-    /// The sum of robot `i` walking the sorted order both ways from it, with `alpha` on [0, R].
-    #[inline(always)]
-    fn walk(
-        &self,
-        i: usize,
-        w: &[Real],
-        period: Option<Real>,
-        big_r: Real,
-        alpha: impl Fn(Real) -> Real,
-    ) -> Real {
-        let n = w.len();
-        let order = &self.order[..n];
-        let p = self.rank[i] as usize;
-        let wi = w[i];
-        let (closed, per) = (period.is_some(), period.unwrap_or(0.0));
-        let term = |k: usize, d: Real| {
-            let a = alpha(d.abs());
-            if a != 0.0 {
-                a * direction(d, i, k)
-            } else {
-                0.0
-            }
-        };
-        let start = self.start;
-        let mut sum = 0.0;
-        // Behind, then ahead, around the seam on a closed path (2R < period: no robot twice).
-        // The walk's distance is the wrapped difference itself, to the bit: w_i - w_k
-        // (+ period past the seam, at `start`) is what `wrap` computes within R.
-        let (mut q, mut off) = (p, 0.0);
-        loop {
-            if q == start {
-                if !closed {
-                    break;
-                }
-                off = per;
-            }
-            q = if q == 0 { n - 1 } else { q - 1 };
-            if q == p {
-                break;
-            }
-            let k = order[q] as usize;
-            let d = wi - w[k] + off;
-            if d > big_r {
-                break;
-            }
-            sum += term(k, d);
-        }
-        let (mut q, mut off) = (p, 0.0);
-        loop {
-            q = if q + 1 == n { 0 } else { q + 1 };
-            if q == start {
-                if !closed {
-                    break;
-                }
-                off = per;
-            }
-            if q == p {
-                break;
-            }
-            let k = order[q] as usize;
-            let ahead = w[k] - wi + off;
-            if ahead > big_r {
-                break;
-            }
-            sum += term(k, -ahead);
-        }
-        sum
+/// The sum of the robot at (physical) position `p` of a sorted order of `n` robots, circular
+/// from position `start` on a closed path, walking the order both ways from it: `at(q)` is the
+/// index and the w of the robot at position q.
+#[inline(always)]
+pub(crate) fn walk(
+    p: usize,
+    start: usize,
+    n: usize,
+    at: impl Fn(usize) -> (usize, Real),
+    period: Option<Real>,
+    rep: &Repulsion,
+) -> Real {
+    match rep.kind {
+        RepulsionKind::Bounded => walk_with(p, start, n, at, period, rep.big_r, |s| rep.alpha_bounded(s)),
+        RepulsionKind::Paper => walk_with(p, start, n, at, period, rep.big_r, |s| rep.alpha_paper(s)),
     }
+}
+
+/// [`walk`] with `alpha` on [0, R].
+#[inline(always)]
+fn walk_with(
+    p: usize,
+    start: usize,
+    n: usize,
+    at: impl Fn(usize) -> (usize, Real),
+    period: Option<Real>,
+    big_r: Real,
+    alpha: impl Fn(Real) -> Real,
+) -> Real {
+    let (i, wi) = at(p);
+    let (closed, per) = (period.is_some(), period.unwrap_or(0.0));
+    let term = |k: usize, d: Real| {
+        let a = alpha(d.abs());
+        if a != 0.0 {
+            a * direction(d, i, k)
+        } else {
+            0.0
+        }
+    };
+    let mut sum = 0.0;
+    // Behind, then ahead, around the seam on a closed path (2R < period: no robot twice).
+    // The walk's distance is the wrapped difference itself, to the bit: w_i - w_k (+ period
+    // past the seam, at `start`) is what `wrap` computes within R.
+    let (mut q, mut off) = (p, 0.0);
+    loop {
+        if q == start {
+            if !closed {
+                break;
+            }
+            off = per;
+        }
+        q = if q == 0 { n - 1 } else { q - 1 };
+        if q == p {
+            break;
+        }
+        let (k, wk) = at(q);
+        let d = wi - wk + off;
+        if d > big_r {
+            break;
+        }
+        sum += term(k, d);
+    }
+    let (mut q, mut off) = (p, 0.0);
+    loop {
+        q = if q + 1 == n { 0 } else { q + 1 };
+        if q == start {
+            if !closed {
+                break;
+            }
+            off = per;
+        }
+        if q == p {
+            break;
+        }
+        let (k, wk) = at(q);
+        let ahead = wk - wi + off;
+        if ahead > big_r {
+            break;
+        }
+        sum += term(k, -ahead);
+    }
+    sum
+}
+
+/// The walk's sums of four consecutive positions of a sorted (not circular within [`HALO`]
+/// of them) array of w, `ws[at..at + 4]`, from their neighbours `ws[at - HALO..at + 4 + HALO]`:
+/// the terms of the two nearest robots on each side, masked beyond R, in the walk's order
+/// (behind, then ahead, nearest first), so the same bits. Also a mask (bit per lane) of the
+/// positions the walk must do instead: ones whose third neighbour on a side is still within R
+/// (crowded platoons) and ones with a neighbour at exactly the same w (the push's direction
+/// then goes by index).
+///
+/// # Safety
+/// The CPU must support AVX2; `HALO <= at` and `at + 4 + HALO <= ws.len()`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(crate) unsafe fn sums_lanes(
+    ws: &[Real],
+    at: usize,
+    rep: &Repulsion,
+) -> (std::arch::x86_64::__m256d, i32) {
+    use crate::simd::{alpha_lanes, splat, WIDTH};
+    use std::arch::x86_64::*;
+    // Neighbours looked at per side: two summed, the third only to see that the walk would
+    // stop before it.
+    const K: usize = HALO;
+    debug_assert!(at >= K && at + WIDTH + K <= ws.len());
+    let (big_r, zero, sign) = (splat(rep.big_r), splat(0.0), splat(-0.0));
+    let paper = rep.kind == RepulsionKind::Paper;
+    let wi = _mm256_loadu_pd(ws.as_ptr().add(at));
+    let mut sum = zero;
+    let mut odd = _mm256_setzero_pd();
+    for side in 0..2 {
+        // The walk goes on while `!(d > R)` (NaN goes on, as there).
+        let mut on = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+        for k in 1..=K {
+            let wk = _mm256_loadu_pd(ws.as_ptr().add(if side == 0 { at - k } else { at + k }));
+            // (w_i - w_k) + 0 behind, (w_k - w_i) + 0 ahead: the walk's `+ off` only turns a
+            // -0 into +0, and a zero difference is a tie, left to the walk.
+            let gap = if side == 0 { _mm256_sub_pd(wi, wk) } else { _mm256_sub_pd(wk, wi) };
+            on = _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_NGT_UQ>(gap, big_r));
+            if k == K {
+                odd = _mm256_or_pd(odd, on);
+                break;
+            }
+            if _mm256_movemask_pd(on) == 0 {
+                // Every lane's walk stopped here: nothing more to add on this side.
+                break;
+            }
+            // Behind, d = gap; ahead, d = -gap (`term(k, -ahead)`).
+            let d = if side == 0 { gap } else { _mm256_xor_pd(gap, sign) };
+            odd = _mm256_or_pd(odd, _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_EQ_OQ>(d, zero)));
+            let s = _mm256_andnot_pd(sign, d);
+            let a = if paper { alpha_lanes::<true>(rep, s) } else { alpha_lanes::<false>(rep, s) };
+            let dir = _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero));
+            sum = _mm256_add_pd(sum, _mm256_and_pd(_mm256_mul_pd(a, dir), on));
+        }
+    }
+    (sum, _mm256_movemask_pd(odd))
 }
 
 /// Writes mu_i for every robot into `mu` through a [`Neighborhood`] (serial convenience).
@@ -349,7 +397,7 @@ pub fn repulsion_sums_sorted(
 /// The position in the order array of logical position `l` (0 at `start`) of a circular order
 /// of `n`, and back.
 #[inline(always)]
-fn physical(l: usize, start: usize, n: usize) -> usize {
+pub(crate) fn physical(l: usize, start: usize, n: usize) -> usize {
     if l + start >= n {
         l + start - n
     } else {
@@ -359,7 +407,7 @@ fn physical(l: usize, start: usize, n: usize) -> usize {
 
 /// See [`physical`].
 #[inline(always)]
-fn logical(p: usize, start: usize, n: usize) -> usize {
+pub(crate) fn logical(p: usize, start: usize, n: usize) -> usize {
     if p >= start {
         p - start
     } else {
@@ -367,11 +415,16 @@ fn logical(p: usize, start: usize, n: usize) -> usize {
     }
 }
 
-/// Whether robot `a` sorts before robot `b`: by w, ties by index.
+/// Whether robot `a` sorts before robot `b`: by w, ties by index (-0 and +0 are a tie).
 #[inline(always)]
-fn before(w: &[Real], a: Idx, b: Idx) -> bool {
-    let (wa, wb) = (w[a as usize], w[b as usize]);
+pub(crate) fn before(wa: Real, wb: Real, a: Idx, b: Idx) -> bool {
     wa < wb || (wa == wb && a < b)
+}
+
+/// The sort key of [`before`] as a total order (NaN last): -0 is +0.
+#[inline(always)]
+pub(crate) fn by_w(wa: Real, wb: Real, a: Idx, b: Idx) -> std::cmp::Ordering {
+    (wa + 0.0).total_cmp(&(wb + 0.0)).then(a.cmp(&b))
 }
 
 /// Sorts every robot by w, ties by index (a total order: the same result serial or in
@@ -380,7 +433,7 @@ fn full_sort(w: &[Real], order: &mut Vec<Idx>, rank: &mut Vec<Idx>, parallel: bo
     let n = w.len();
     order.clear();
     order.extend(0..n as Idx);
-    let by_w = |a: &Idx, b: &Idx| w[*a as usize].total_cmp(&w[*b as usize]).then(a.cmp(b));
+    let by_w = |a: &Idx, b: &Idx| by_w(w[*a as usize], w[*b as usize], *a, *b);
     if parallel {
         order.par_sort_unstable_by(by_w);
     } else {
@@ -392,14 +445,39 @@ fn full_sort(w: &[Real], order: &mut Vec<Idx>, rank: &mut Vec<Idx>, parallel: bo
     }
 }
 
+/// A circular sequence of robots that [`fix`] sorts by [`before`] in place.
+pub(crate) trait Sortable {
+    /// The robot at (physical) position `p` sorts before the one at `q`.
+    fn before(&self, p: usize, q: usize) -> bool;
+    /// Exchanges the robots at positions `p` and `q`.
+    fn swap(&mut self, p: usize, q: usize);
+}
+
+/// The robots' order as an index array (and its rank table).
+struct Order<'a> {
+    w: &'a [Real],
+    order: &'a mut [Idx],
+    rank: &'a mut [Idx],
+}
+
+impl Sortable for Order<'_> {
+    #[inline(always)]
+    fn before(&self, p: usize, q: usize) -> bool {
+        let (a, b) = (self.order[p], self.order[q]);
+        before(self.w[a as usize], self.w[b as usize], a, b)
+    }
+    #[inline(always)]
+    fn swap(&mut self, p: usize, q: usize) {
+        self.order.swap(p, q);
+        self.rank[self.order[p] as usize] = p as Idx;
+        self.rank[self.order[q] as usize] = q as Idx;
+    }
+}
+
 /// Repairs the previous `order` (and its `rank` table) into the sorted order of `w`, circular
 /// from the returned start on a closed path, in one scan of adjacent pairs (parallel with
 /// `parallel`) plus work proportional to the robots out of place (serial); `None` when the
 /// order is too scrambled (or missing) to be worth it.
-///
-/// A circularly sorted order has one descent, at its start (the seam); robots that crossed the
-/// seam only move it. Other descents are robots out of place: they are fixed by insertion in
-/// the circular order from each of them only.
 fn repair(
     w: &[Real],
     order: &mut [Idx],
@@ -415,21 +493,36 @@ fn repair(
     if n < 2 {
         return Some(0);
     }
+    let mut seq = Order { w, order, rank };
     // Positions whose robot sorts before its predecessor's (circularly on closed paths).
-    let descends = |m: &usize| {
-        let prev = if *m == 0 { n - 1 } else { *m - 1 };
-        before(w, order[*m], order[prev])
-    };
+    let descends = |m: &usize| seq.before(*m, if *m == 0 { n - 1 } else { *m - 1 });
     let first = if circular { 0 } else { 1 };
-    let mut bad: Vec<usize> = if parallel {
+    let bad: Vec<usize> = if parallel {
         (first..n).into_par_iter().with_min_len(PAR_SCAN).filter(descends).collect()
     } else {
         (first..n).filter(descends).collect()
     };
+    fix(&mut seq, n, start, circular, bad)
+}
+
+/// Sorts `seq` (of `n` robots, circular from `start` on a closed path) given `bad`, every
+/// position whose robot sorts before its predecessor's (circularly on closed paths; from 1 on
+/// open ones), and returns the new start; `None` when it is too scrambled to be worth it.
+///
+/// A circularly sorted order has one descent, at its start (the seam); robots that crossed the
+/// seam only move it. Other descents are robots out of place: they are fixed by insertion in
+/// the circular order from each of them only.
+pub(crate) fn fix(
+    seq: &mut impl Sortable,
+    n: usize,
+    start: usize,
+    circular: bool,
+    mut bad: Vec<usize>,
+) -> Option<usize> {
     // The new start: the smallest robot among the descents (the old start when there are
     // none left, e.g. all robots at one w on an open path, or `n` equal values).
     let start = if circular {
-        let s = bad.iter().copied().reduce(|a, b| if before(w, order[b], order[a]) { b } else { a });
+        let s = bad.iter().copied().reduce(|a, b| if seq.before(b, a) { b } else { a });
         match s {
             Some(s) => {
                 bad.retain(|&m| m != s);
@@ -459,11 +552,8 @@ fn repair(
         let mut j = m;
         while j < n {
             let mut k = j;
-            while k > 0 && before(w, order[phys(k)], order[phys(k - 1)]) {
-                let (a, b) = (phys(k), phys(k - 1));
-                order.swap(a, b);
-                rank[order[a] as usize] = a as Idx;
-                rank[order[b] as usize] = b as Idx;
+            while k > 0 && seq.before(phys(k), phys(k - 1)) {
+                seq.swap(phys(k), phys(k - 1));
                 k -= 1;
                 moves += 1;
             }
@@ -486,7 +576,7 @@ const PAR_SCAN: usize = 2048;
 
 /// Neighbours per side the vectorised sums look at (two summed, the third tells whether the
 /// walk would go on), and so the margin of sorted w each chunk of positions copies.
-const HALO: usize = 3;
+pub(crate) const HALO: usize = 3;
 
 #[cfg(test)]
 mod tests {

@@ -1,6 +1,7 @@
 //! Point robots (single integrators, the paper's model and the reference's numeric mode).
 
 use super::lanes;
+use super::sorted::SortedPlatoon;
 use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
 use crate::integrate::{euler_step, euler_update, rk4_step, Integrator, Rk4Scratch, State};
@@ -220,9 +221,10 @@ pub struct PointSim<const D: usize> {
     vel: Velocities<D>,
     vel_valid: bool,
     rk4: Rk4Scratch<D>,
-    /// The next w of a fused Euler step (large platoons), swapped with the state's (x is
-    /// updated in place).
-    next_w: Vec<Real>,
+    /// Large platoons' unrecorded Euler steps: the robots in sorted order, and whether they
+    /// hold the current state (instead of `state`).
+    sorted: SortedPlatoon<D>,
+    sorted_in: bool,
     parallel: bool,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
@@ -284,7 +286,8 @@ where
             vel: Velocities::new(n),
             vel_valid: false,
             rk4: if spec.integrator == Integrator::Rk4 { Rk4Scratch::new(n) } else { Rk4Scratch::default() },
-            next_w: Vec::new(),
+            sorted: SortedPlatoon::default(),
+            sorted_in: false,
             parallel: n >= PARALLEL_MIN_ROBOTS && spec.threads != Some(1),
             pool: match spec.threads {
                 Some(0) => {
@@ -430,31 +433,55 @@ where
         if self.integrator == Integrator::Euler && self.state.w.len() <= BRUTE_FORCE_MAX && !self.parallel {
             return self.advance_small(path, steps, every, frames);
         }
+        // Unrecorded Euler steps of a platoon the sorted walk serves go through the sorted
+        // storage (see `SortedPlatoon`); every other step, and every recorded state, through the
+        // velocity arrays, with the same bits.
+        let period = self.field.period();
+        let sortable = self.integrator == Integrator::Euler
+            && self.state.w.len() > BRUTE_FORCE_MAX
+            && period.is_none_or(|p| 2.0 * self.field.repulsion.big_r < p);
+        let result = self.steps_with(path, steps, every, frames, sortable);
+        self.unsort();
+        result
+    }
+
+    /// Writes the sorted storage back into the state, if it holds the state.
+    fn unsort(&mut self) {
+        if self.sorted_in {
+            self.sorted.store(&mut self.state.x, &mut self.state.w);
+            self.sorted_in = false;
+        }
+    }
+
+    /// [`PointSim::advance_with`]'s loop; `sortable`: whether unrecorded steps may go through
+    /// the sorted storage.
+    fn steps_with<P: Path<D> + ?Sized, R: Recorder>(
+        &mut self,
+        path: &P,
+        steps: u64,
+        every: u64,
+        frames: &mut R,
+        sortable: bool,
+    ) -> CoreResult<()> {
         for _ in 0..steps {
-            if self.integrator == Integrator::Euler && self.step % every != 0 {
-                // Not recorded: one pass straight to the next state.
-                let wn = &mut self.next_w;
-                wn.resize(self.state.w.len(), 0.0);
-                let s = &mut self.state;
-                let ok = self.field.euler_into(
-                    path,
-                    &mut s.x,
-                    &s.w,
-                    s.target.w_star,
-                    self.dt,
-                    &mut self.vel.hood,
-                    wn,
-                    self.parallel,
-                );
-                std::mem::swap(&mut self.state.w, wn);
+            if sortable && self.step % every != 0 {
+                if !self.sorted_in {
+                    let s = &self.state;
+                    self.sorted.load(&s.x, &s.w, s.target.period.is_some(), self.parallel);
+                    self.sorted_in = true;
+                }
+                let ok =
+                    self.sorted.step(&self.field, path, self.state.target.w_star, self.dt, self.parallel);
                 self.state.target.w_star = self.state.target.advanced(self.dt);
                 self.vel_valid = false;
                 self.step += 1;
                 if !ok {
+                    self.unsort();
                     return Err(self.non_finite());
                 }
                 continue;
             }
+            self.unsort();
             if !self.vel_valid {
                 let s = &self.state;
                 self.field.velocities_with(path, &s.x, &s.w, s.target.w_star, &mut self.vel, self.parallel);
@@ -1005,27 +1032,76 @@ mod tests {
     }
 
     #[test]
-    fn fused_large_steps_equal_recorded_steps_bit_for_bit() {
-        // Recorded steps go through the velocity arrays, the others through one fused pass.
-        let n = PARALLEL_MIN_ROBOTS + 500;
-        let gap = 2.0 * PI / n as f64;
-        let w0: Vec<f64> =
-            (0..n).map(|i| -PI + gap * i as f64 + 0.4 * gap * ((i * 7919) % 13) as f64 / 13.0).collect();
-        let x0: Vec<f64> = w0.iter().flat_map(|w| [2.1 * w.cos(), 1.9 * w.sin()]).collect();
-        let mut s = spec(circle(2.0), x0, w0, Integrator::Euler);
-        (s.d_opt, s.r, s.r_top, s.big_r) = (0.9 * gap, 0.5 * gap, 0.1 * gap, 1.35 * gap);
-        let last = |every: u64, threads: Option<usize>| {
-            let mut sim = PointSimSpec { threads, ..s.clone() }.build().unwrap();
-            let mut frames = sim.frames(64);
-            sim.advance(60, every, &mut frames).unwrap();
-            let mut end = sim.frames(1);
-            sim.snapshot(&mut end);
-            end
-        };
-        let reference = last(1, Some(1));
-        for (every, threads) in [(7, Some(1)), (60, Some(1)), (1, Some(2)), (60, Some(2)), (13, None)] {
-            assert_eq!(last(every, threads), reference, "every {every}, threads {threads:?}");
+    fn sorted_storage_steps_equal_recorded_steps_bit_for_bit() {
+        // Recorded steps go through the velocity arrays, the others through the sorted
+        // storage: closed and open paths, 2-D and 3-D, robots numbered in and out of order,
+        // spread (the vector sums) and crowded (the walk), both repulsions, exact ties,
+        // robots crossing the seam and overtaking each other; serial and on two threads.
+        let paths = [
+            circle(2.0),
+            PathSpec::Lissajous { center: [0.0, 0.0], a: 2.0, b: 0.5 }.build().unwrap(),
+            PathSpec::Line { point: vec![0.0, 1.0], direction: vec![1.0, 0.5] }.build().unwrap(),
+            PathSpec::Helix { center: [0.0, 0.0, 0.0], radius: 1.5, pitch: 0.7 }.build().unwrap(),
+        ];
+        let mut overtakes = 0;
+        for (case, path) in paths.into_iter().enumerate() {
+            for (n, threads) in [(400usize, [Some(1), Some(1)]), (PARALLEL_MIN_ROBOTS + 500, [Some(2), None])]
+            {
+                let (crowded, scrambled, kind) = (
+                    case % 2 == 1,
+                    (case + n) % 2 == 0,
+                    if case < 2 { RepulsionKind::Bounded } else { RepulsionKind::Paper },
+                );
+                let span = path.period().unwrap_or(4.0);
+                let gap = span / n as f64;
+                let mut w0: Vec<f64> = (0..n)
+                    .map(|i| -span / 2.0 + gap * (i as f64 + 0.45 * ((i * 7919) % 13) as f64 / 13.0))
+                    .collect();
+                (w0[20], w0[31], w0[32]) = (w0[21], -0.0, 0.0);
+                if scrambled {
+                    w0 = (0..n).map(|i| w0[(i * 2311) % n]).collect();
+                }
+                let dim = path.dim();
+                let x0: Vec<f64> =
+                    w0.iter().flat_map(|w| [2.1 * w.cos(), 1.9 * w.sin(), 0.3 * w][..dim].to_vec()).collect();
+                let mut s = spec(path.clone(), x0, w0, Integrator::Euler);
+                let radius = if crowded { 3.2 } else { 1.35 };
+                (s.d_opt, s.r, s.r_top, s.big_r, s.d) =
+                    (0.9 * gap, 0.5 * gap, 0.1 * gap, radius * gap, 0.5 * gap);
+                s.repulsion = kind;
+                let run = |every: u64, threads: Option<usize>| {
+                    let mut sim = PointSimSpec { threads, ..s.clone() }.build().unwrap();
+                    let mut frames = sim.frames(64);
+                    sim.advance(60, every, &mut frames).unwrap();
+                    sim.snapshot(&mut frames);
+                    frames
+                };
+                let reference = run(1, Some(1));
+                let rows = |f: &Frames, k: usize| f.w[k * n..(k + 1) * n].to_vec();
+                for (every, threads) in [(7, threads[0]), (60, threads[1]), (13, threads[1])] {
+                    let got = run(every, threads);
+                    let label = format!("case {case} n {n} every {every} threads {threads:?}");
+                    // Each recorded row, then the final state.
+                    let last = got.t.len() - 1;
+                    for k in 0..last {
+                        assert_eq!(rows(&got, k), rows(&reference, k * every as usize), "{label} row {k}");
+                    }
+                    assert_eq!(rows(&got, last), rows(&reference, 60), "{label} end");
+                    assert_eq!(got.x[last * n * dim..], reference.x[60 * n * dim..], "{label} end");
+                }
+                // Robots that changed places: storage swaps were exercised.
+                let order = |k: usize| {
+                    let w = rows(&reference, k);
+                    let mut ids: Vec<usize> = (0..n).collect();
+                    ids.sort_by(|&a, &b| w[a].total_cmp(&w[b]));
+                    let first = ids.iter().position(|&i| i == 0).unwrap();
+                    ids.rotate_left(first);
+                    ids
+                };
+                overtakes += (order(0) != order(60)) as usize;
+            }
         }
+        assert!(overtakes >= 4, "only {overtakes} runs reordered");
     }
 
     /// Timing aid for large platoons (`cargo test --release large_step_timing -- --ignored --nocapture`).
@@ -1044,7 +1120,8 @@ mod tests {
             (s.d_opt, s.r, s.r_top, s.big_r, s.d, s.kw, s.k, s.dt) =
                 (0.9 * gap, 0.5 * gap, 0.1 * gap, 1.35 * gap, (0.9 * gap).min(1.0), 0.8, vec![1.5], 0.05);
             s.threads = Some(threads);
-            let steps = (20_000_000 / n).max(10) as u64;
+            let steps = std::env::var("PLATOON_STEPS")
+                .map_or((20_000_000 / n).max(10) as u64, |v| v.parse().unwrap());
             let mut best = f64::INFINITY;
             for _ in 0..3 {
                 let mut sim = s.build().unwrap();

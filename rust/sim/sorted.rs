@@ -1,0 +1,444 @@
+//! Large platoons stepped with their robots stored in the sorted order of w.
+//!
+//! A robot's repulsion sum reads only its nearest neighbours in w. With the state kept in
+//! robot order, every step gathers w through the sorted order (and the sums back through the
+//! rank table); with the robots themselves stored by position in the sorted order, the
+//! neighbours are the next entries in memory, and one pass per step computes each robot's
+//! sum, field and Euler update from contiguous loads and checks the new order on the way.
+//! Robots that change places (rare once a platoon forms) are swapped in storage; their
+//! indices travel with them, for ties and for the way back to robot order.
+//!
+//! Every number is computed as by [`crate::field::Field::velocities`] and
+//! [`crate::integrate::euler_step`] (the same sums in the same order, the same law and update),
+//! so the steps are bit-identical to the general loop's, for any thread count.
+
+use crate::field::{Field, PAR_CHUNK};
+use crate::integrate::euler_update;
+use crate::math::{lanes_of, Real, Vector, LANES};
+use crate::neighbors::{before, by_w, fix, walk, Idx, Sortable, HALO};
+use crate::path::Path;
+use rayon::prelude::*;
+
+/// The robots of a platoon by position in their sorted order (circular from `start` on a
+/// closed path), for unrecorded Euler steps.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct SortedPlatoon<const D: usize> {
+    x: Vec<Vector<D>>,
+    w: Vec<Real>,
+    /// The next w of a step (x moves in place: no robot's field reads another's x).
+    next: Vec<Real>,
+    /// The robot (index in robot order) at each position.
+    id: Vec<Idx>,
+    /// Position of the smallest w (0 on open paths).
+    start: usize,
+}
+
+/// The three arrays that move together when robots change places.
+struct Storage<'a, const D: usize> {
+    x: &'a mut [Vector<D>],
+    w: &'a mut [Real],
+    id: &'a mut [Idx],
+}
+
+impl<const D: usize> Sortable for Storage<'_, D> {
+    #[inline(always)]
+    fn before(&self, p: usize, q: usize) -> bool {
+        before(self.w[p], self.w[q], self.id[p], self.id[q])
+    }
+    #[inline(always)]
+    fn swap(&mut self, p: usize, q: usize) {
+        self.x.swap(p, q);
+        self.w.swap(p, q);
+        self.id.swap(p, q);
+    }
+}
+
+impl<const D: usize> SortedPlatoon<D> {
+    fn storage(&mut self) -> Storage<'_, D> {
+        Storage { x: &mut self.x, w: &mut self.w, id: &mut self.id }
+    }
+
+    /// Takes the robots in from their state in robot order, sorted: in the order of the last
+    /// run, repaired, or sorted from scratch when that is too scrambled (or the first time).
+    pub fn load(&mut self, x: &[Vector<D>], w: &[Real], circular: bool, parallel: bool) {
+        let n = w.len();
+        if self.id.len() != n {
+            self.id = (0..n as Idx).collect();
+            self.start = 0;
+        }
+        self.gather(x, w, parallel);
+        let bad = self.descents(circular, parallel);
+        self.reorder(bad, circular, parallel);
+    }
+
+    /// Sorts the storage given its descents `bad` (see [`fix`]), or from scratch when it is too
+    /// scrambled for that.
+    fn reorder(&mut self, bad: Vec<usize>, circular: bool, parallel: bool) {
+        let (n, start) = (self.w.len(), self.start);
+        if let Some(start) = fix(&mut self.storage(), n, start, circular, bad) {
+            self.start = start;
+            return;
+        }
+        let (w, id) = (&self.w, &self.id);
+        let by = |p: &Idx, q: &Idx| {
+            let (p, q) = (*p as usize, *q as usize);
+            by_w(w[p], w[q], id[p], id[q])
+        };
+        let mut from: Vec<Idx> = (0..n as Idx).collect();
+        if parallel {
+            from.par_sort_unstable_by(by);
+        } else {
+            from.sort_unstable_by(by);
+        }
+        self.x = from.iter().map(|&p| self.x[p as usize]).collect();
+        self.w = from.iter().map(|&p| self.w[p as usize]).collect();
+        self.id = from.iter().map(|&p| self.id[p as usize]).collect();
+        self.start = 0;
+    }
+
+    /// Copies the robots of `x` and `w` (robot order) into storage, in the order of `id`.
+    fn gather(&mut self, x: &[Vector<D>], w: &[Real], parallel: bool) {
+        let n = w.len();
+        self.x.resize(n, Vector::<D>::zeros());
+        self.w.resize(n, 0.0);
+        let id = &self.id;
+        if parallel {
+            self.x.par_iter_mut().zip(&mut self.w).zip(id).with_min_len(PAR_CHUNK).for_each(
+                |((xp, wp), &i)| {
+                    (*xp, *wp) = (x[i as usize], w[i as usize]);
+                },
+            );
+        } else {
+            for ((xp, wp), &i) in self.x.iter_mut().zip(&mut self.w).zip(id) {
+                (*xp, *wp) = (x[i as usize], w[i as usize]);
+            }
+        }
+    }
+
+    /// Writes the robots back into `x` and `w`, in robot order.
+    pub fn store(&self, x: &mut [Vector<D>], w: &mut [Real]) {
+        for ((xp, &wp), &i) in self.x.iter().zip(&self.w).zip(&self.id) {
+            (x[i as usize], w[i as usize]) = (*xp, wp);
+        }
+    }
+
+    /// Positions whose robot sorts before its predecessor's (circularly on closed paths).
+    fn descents(&self, circular: bool, parallel: bool) -> Vec<usize> {
+        let (n, w, id) = (self.w.len(), &self.w, &self.id);
+        if n < 2 {
+            return Vec::new();
+        }
+        let descends = |p: &usize| {
+            let q = if *p == 0 { n - 1 } else { *p - 1 };
+            before(w[*p], w[q], id[*p], id[q])
+        };
+        let first = if circular { 0 } else { 1 };
+        if parallel {
+            (first..n).into_par_iter().with_min_len(PAR_CHUNK).filter(descends).collect()
+        } else {
+            (first..n).filter(descends).collect()
+        }
+    }
+
+    /// One Euler step of every robot (`path` is `field.path` as its concrete type), the
+    /// sorted order then repaired; returns whether every new value is finite (if not, the
+    /// order is left as it was).
+    pub fn step<P: Path<D> + ?Sized>(
+        &mut self,
+        field: &Field<D>,
+        path: &P,
+        w_star: Real,
+        dt: Real,
+        parallel: bool,
+    ) -> bool {
+        let n = self.w.len();
+        let circular = field.period().is_some();
+        self.next.resize(n, 0.0);
+        let (w, id, start) = (&self.w[..], &self.id[..], self.start);
+        // The robots at positions `first..`: the step, and the descents of their new w
+        // within the chunk (the pairs across chunks are checked after the pass).
+        let chunk = |first: usize, xs: &mut [Vector<D>], wn: &mut [Real]| {
+            let finite = step_chunk(field, path, w, id, start, w_star, dt, first, xs, wn);
+            let mut bad = Vec::new();
+            for j in 1..wn.len() {
+                if before(wn[j], wn[j - 1], id[first + j], id[first + j - 1]) {
+                    bad.push(first + j);
+                }
+            }
+            (finite, bad)
+        };
+        let (finite, mut bad, len) = if parallel {
+            let (finite, bad) = self
+                .x
+                .par_chunks_mut(PAR_CHUNK)
+                .zip(self.next.par_chunks_mut(PAR_CHUNK))
+                .enumerate()
+                .map(|(c, (xs, wn))| chunk(c * PAR_CHUNK, xs, wn))
+                .reduce(
+                    || (true, Vec::new()),
+                    |(fa, mut a), (fb, b)| {
+                        a.extend(b);
+                        (fa & fb, a)
+                    },
+                );
+            (finite, bad, PAR_CHUNK)
+        } else {
+            let (finite, bad) = chunk(0, &mut self.x, &mut self.next);
+            (finite, bad, n)
+        };
+        std::mem::swap(&mut self.w, &mut self.next);
+        if !finite {
+            return false;
+        }
+        let (wn, id) = (&self.w, &self.id);
+        let descends = |p: usize, q: usize| before(wn[p], wn[q], id[p], id[q]);
+        bad.extend((len..n).step_by(len).filter(|&p| descends(p, p - 1)));
+        if circular && n > 1 && descends(0, n - 1) {
+            bad.push(0);
+        }
+        self.reorder(bad, circular, parallel);
+        true
+    }
+}
+
+/// [`SortedPlatoon::step`]'s work on the robots at positions `first..first + xs.len()`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn step_chunk<const D: usize, P: Path<D> + ?Sized>(
+    field: &Field<D>,
+    path: &P,
+    w: &[Real],
+    id: &[Idx],
+    start: usize,
+    w_star: Real,
+    dt: Real,
+    first: usize,
+    xs: &mut [Vector<D>],
+    wn: &mut [Real],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::available() {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { step_chunk_avx2(field, path, w, id, start, w_star, dt, first, xs, wn) };
+    }
+    let period = field.period();
+    let mut finite = true;
+    for (b, (xs, wn)) in xs.chunks_mut(LANES).zip(wn.chunks_mut(LANES)).enumerate() {
+        let p0 = first + b * LANES;
+        let (f, df) = path.eval_lanes(&lanes_of(w, p0));
+        for j in 0..xs.len() {
+            let p = p0 + j;
+            let mu = walk_at(w, id, start, p, field);
+            let (ux, uw, _, _) = field.terms(xs[j], w[p], f[j], df[j], w_star, period, mu);
+            (xs[j], wn[j]) = euler_update(xs[j], w[p], ux, uw, dt, period);
+            finite &= xs[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
+        }
+    }
+    finite
+}
+
+/// The repulsion sum of the robot at position `p`, by the walk.
+#[inline(always)]
+fn walk_at<const D: usize>(w: &[Real], id: &[Idx], start: usize, p: usize, field: &Field<D>) -> Real {
+    walk(p, start, w.len(), |q| (id[q] as usize, w[q]), field.period(), &field.repulsion)
+}
+
+/// [`step_chunk`] four robots per AVX2 vector: the sums of four positions at once where their
+/// neighbours within [`HALO`] are contiguous in storage (not across the seam or the array's
+/// ends), the walk elsewhere; then the law and the update.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized>(
+    field: &Field<D>,
+    path: &P,
+    w: &[Real],
+    id: &[Idx],
+    start: usize,
+    w_star: Real,
+    dt: Real,
+    first: usize,
+    xs: &mut [Vector<D>],
+    wn: &mut [Real],
+) -> bool {
+    use crate::neighbors::sums_lanes;
+    use crate::simd::{self, from_array, to_array, WIDTH};
+    use std::arch::x86_64::*;
+    let (n, period, g) = (w.len(), path.period(), field.gains);
+    let mut bad = _mm256_setzero_pd();
+    for b in (0..wn.len()).step_by(LANES) {
+        let (f, df) = path.eval_lanes_inline(&lanes_of(w, first + b));
+        for h in (0..LANES).step_by(WIDTH) {
+            let (j0, p0) = (b + h, first + b + h);
+            if j0 >= wn.len() {
+                break;
+            }
+            let m = (wn.len() - j0).min(WIDTH);
+            let contiguous = m == WIDTH
+                && p0 >= HALO
+                && p0 + WIDTH + HALO <= n
+                && !(p0 - HALO < start && start < p0 + WIDTH + HALO);
+            let mu = if contiguous {
+                let (sum, walks) = sums_lanes(w, p0, &field.repulsion);
+                if walks == 0 {
+                    sum
+                } else {
+                    let sums = to_array(sum);
+                    from_array(std::array::from_fn(|l| {
+                        if walks & (1 << l) != 0 {
+                            walk_at(w, id, start, p0 + l, field)
+                        } else {
+                            sums[l]
+                        }
+                    }))
+                }
+            } else {
+                from_array(std::array::from_fn(|l| {
+                    if l < m {
+                        walk_at(w, id, start, p0 + l, field)
+                    } else {
+                        0.0
+                    }
+                }))
+            };
+            let wv = simd::padded(&w[p0..p0 + m]);
+            let xv = simd::coordinates(&xs[j0..j0 + m]);
+            let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));
+            let law = simd::terms(&g, &xv, wv, &fv, &dfv, w_star, period, mu);
+            let (xv, wv, not_finite) = simd::euler_update(&xv, wv, &law.ux, law.uw, dt, period);
+            let valid = simd::mask(std::array::from_fn(|l| l < m));
+            bad = _mm256_or_pd(bad, _mm256_and_pd(not_finite, valid));
+            let (wa, xa) = (to_array(wv), xv.map(to_array));
+            for l in 0..m {
+                wn[j0 + l] = wa[l];
+                xs[j0 + l] = Vector::<D>::from_fn(|d, _| xa[d][l]);
+            }
+        }
+    }
+    _mm256_movemask_pd(bad) == 0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::neighbors::Neighborhood;
+    use crate::repulsion::{Repulsion, RepulsionKind};
+    use std::f64::consts::TAU;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn storage_sorts_like_the_index_order_and_robots_keep_their_state() {
+        let mut seed = 5u64;
+        let rep = Repulsion::new(RepulsionKind::Bounded, 0.001, 0.0005, 0.002, 10.0).unwrap();
+        for (n, period) in [(50usize, Some(TAU)), (300, None), (5000, Some(TAU)), (777, Some(3.0))] {
+            let span = period.unwrap_or(5.0);
+            let mut w: Vec<f64> = (0..n).map(|_| (lcg(&mut seed) - 0.5) * span).collect();
+            // Ties, -0 against +0, a robot at -period/2.
+            (w[3], w[7], w[8], w[9]) = (w[2], w[2], -0.0, 0.0);
+            if let Some(p) = period {
+                w[10] = -p / 2.0;
+            }
+            let x: Vec<Vector<2>> = (0..n).map(|i| Vector::<2>::new(i as f64, -(i as f64))).collect();
+            let circular = period.is_some();
+            for parallel in [false, true] {
+                let mut s = SortedPlatoon::<2>::default();
+                // From scratch (robots far out of order: the full sort), then from a stale
+                // order (small moves: the repair), then from storage turned backwards.
+                s.load(&x, &w, circular, parallel);
+                let mut w2 = w.clone();
+                for v in w2.iter_mut() {
+                    *v += (lcg(&mut seed) - 0.5) * span * 2e-3;
+                    if let Some(p) = period {
+                        *v = crate::math::wrap(*v, p);
+                    }
+                }
+                // Ties still, and the zeros' signs turned (a tie either way: robot 8 first).
+                (w2[3], w2[7], w2[8], w2[9]) = (w2[2], w2[2], 0.0, -0.0);
+                for (case, wc) in [(0, &w), (1, &w2), (2, &w2)].into_iter() {
+                    if case == 1 {
+                        s.load(&x, wc, circular, parallel);
+                    } else if case == 2 {
+                        s.x.reverse();
+                        s.w.reverse();
+                        s.id.reverse();
+                        let bad = s.descents(circular, parallel);
+                        s.reorder(bad, circular, parallel);
+                    }
+                    let mut hood = Neighborhood::default();
+                    hood.prepare(wc, period, &rep, false);
+                    let logical: Vec<usize> = (0..n).map(|l| s.id[(s.start + l) % n] as usize).collect();
+                    assert_eq!(logical, hood.logical_order(), "n {n} case {case} parallel {parallel}");
+                    for p in 0..n {
+                        let i = s.id[p] as usize;
+                        assert_eq!((s.x[p], s.w[p].to_bits()), (x[i], wc[i].to_bits()));
+                    }
+                    let (mut xb, mut wb) = (vec![Vector::<2>::zeros(); n], vec![f64::NAN; n]);
+                    s.store(&mut xb, &mut wb);
+                    assert!(xb == x && wb.iter().zip(wc.iter()).all(|(a, b)| a.to_bits() == b.to_bits()));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+    use crate::field::Gains;
+    use crate::path::{AnyPath, PathSpec};
+    use crate::repulsion::{Repulsion, RepulsionKind};
+    use std::f64::consts::PI;
+
+    #[test]
+    #[ignore]
+    fn sorted_step_timing() {
+        let n: usize = std::env::var("PLATOON_N").map(|v| v.parse().unwrap()).unwrap_or(100_000);
+        let gap = 2.0 * PI / n as f64;
+        let AnyPath::D2(path) = (PathSpec::Circle { center: [0.0, 0.0], radius: 2.0 }).build().unwrap()
+        else {
+            panic!()
+        };
+        let rep = Repulsion::new(RepulsionKind::Bounded, 0.5 * gap, 0.1 * gap, 1.35 * gap, 10.0).unwrap();
+        let gains = Gains { k: Vector::<2>::repeat(1.5), speed: 1.0, kw: 0.8, d: 0.9 * gap, c: 0.1 };
+        let field = Field { path: path.clone(), gains, repulsion: rep };
+        let w: Vec<f64> = (0..n).map(|i| -PI + gap * i as f64).collect();
+        let x: Vec<Vector<2>> = w.iter().map(|w| Vector::<2>::new(2.0 * w.cos(), 2.0 * w.sin())).collect();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        struct Visit<'a> {
+            field: &'a Field<2>,
+            x: &'a [Vector<2>],
+            w: &'a [f64],
+            pool: &'a rayon::ThreadPool,
+        }
+        impl crate::path::PathVisitor<2> for Visit<'_> {
+            type Output = ();
+            fn visit<P: Path<2> + ?Sized>(self, path: &P) {
+                let n = self.w.len();
+                for round in 0..3 {
+                    for parallel in [false, true] {
+                        let mut s = SortedPlatoon::<2>::default();
+                        s.load(self.x, self.w, true, parallel);
+                        let reps = 300;
+                        let t = std::time::Instant::now();
+                        self.pool.install(|| {
+                            for _ in 0..reps {
+                                assert!(s.step(self.field, path, 0.0, 0.01, parallel));
+                            }
+                        });
+                        let ns = t.elapsed().as_secs_f64() / (reps * n) as f64 * 1e9;
+                        println!("round {round} parallel {parallel}: {ns:.2} ns per robot-step");
+                    }
+                }
+            }
+        }
+        use crate::path::Dispatch;
+        crate::path::Builtin::dispatch(&*path, Visit { field: &field, x: &x, w: &w, pool: &pool });
+    }
+}
