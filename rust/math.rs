@@ -90,6 +90,10 @@ pub const LANES: usize = 8;
 /// `w[i0..i0 + LANES]` as one block, padded with zeros past the end of `w`.
 #[inline(always)]
 pub fn lanes_of(w: &[Real], i0: usize) -> [Real; LANES] {
+    if let Some(block) = w.get(i0..i0 + LANES) {
+        // A fixed-size copy (registers), not a call to memmove.
+        return block.try_into().unwrap();
+    }
     let mut out = [0.0; LANES];
     let n = (w.len() - i0).min(LANES);
     out[..n].copy_from_slice(&w[i0..i0 + n]);

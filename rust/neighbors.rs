@@ -110,6 +110,18 @@ impl Neighborhood {
         self.fill_sums(w, period, rep, parallel);
     }
 
+    /// Takes `order` (robots by position, circular from `start` on a closed path) as the
+    /// previous order, for the next [`Neighborhood::prepare`] to repair.
+    pub(crate) fn adopt(&mut self, order: &[Idx], start: usize) {
+        self.order.clear();
+        self.order.extend_from_slice(order);
+        self.rank.resize(order.len(), 0);
+        for (p, &i) in order.iter().enumerate() {
+            self.rank[i as usize] = p as Idx;
+        }
+        self.start = start;
+    }
+
     /// Every robot's sum by logical position in the sorted order, in a pass over positions in
     /// chunks: each chunk copies w of its positions (and 3 more on each side) into sorted order
     /// first, so a robot's neighbours are its neighbours in memory. With AVX2, four positions per

@@ -1,7 +1,7 @@
 //! Point robots (single integrators, the paper's model and the reference's numeric mode).
 
 use super::lanes;
-use super::sorted::SortedPlatoon;
+use super::sorted::{Record, SortedPlatoon};
 use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
 use crate::integrate::{euler_step, euler_update, rk4_step, Integrator, Rk4Scratch, State};
@@ -225,6 +225,8 @@ pub struct PointSim<const D: usize> {
     /// hold the current state (instead of `state`).
     sorted: SortedPlatoon<D>,
     sorted_in: bool,
+    /// Whether the sorted storage's order is newer than the velocity arrays' neighbourhood.
+    hood_stale: bool,
     parallel: bool,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
@@ -288,6 +290,7 @@ where
             rk4: if spec.integrator == Integrator::Rk4 { Rk4Scratch::new(n) } else { Rk4Scratch::default() },
             sorted: SortedPlatoon::default(),
             sorted_in: false,
+            hood_stale: false,
             parallel: n >= PARALLEL_MIN_ROBOTS && spec.threads != Some(1),
             pool: match spec.threads {
                 Some(0) => {
@@ -368,6 +371,12 @@ where
     }
 
     fn ensure_velocities(&mut self) {
+        if self.hood_stale {
+            // The velocity arrays' neighbourhood starts from the sorted storage's order.
+            let (order, start) = self.sorted.order();
+            self.vel.hood.adopt(order, start);
+            self.hood_stale = false;
+        }
         if !self.vel_valid {
             let s = &self.state;
             self.field.velocities(&s.x, &s.w, s.target.w_star, &mut self.vel, self.parallel);
@@ -433,9 +442,9 @@ where
         if self.integrator == Integrator::Euler && self.state.w.len() <= BRUTE_FORCE_MAX && !self.parallel {
             return self.advance_small(path, steps, every, frames);
         }
-        // Unrecorded Euler steps of a platoon the sorted walk serves go through the sorted
-        // storage (see `SortedPlatoon`); every other step, and every recorded state, through the
-        // velocity arrays, with the same bits.
+        // Euler steps of a platoon the sorted walk serves go through the sorted storage (see
+        // `SortedPlatoon`), recorded or not; RK4 and the others through the velocity arrays,
+        // with the same bits.
         let period = self.field.period();
         let sortable = self.integrator == Integrator::Euler
             && self.state.w.len() > BRUTE_FORCE_MAX
@@ -450,6 +459,7 @@ where
         if self.sorted_in {
             self.sorted.store(&mut self.state.x, &mut self.state.w);
             self.sorted_in = false;
+            self.hood_stale = true;
         }
     }
 
@@ -464,14 +474,25 @@ where
         sortable: bool,
     ) -> CoreResult<()> {
         for _ in 0..steps {
-            if sortable && self.step % every != 0 {
+            if sortable {
                 if !self.sorted_in {
                     let s = &self.state;
                     self.sorted.load(&s.x, &s.w, s.target.period.is_some(), self.parallel);
                     self.sorted_in = true;
                 }
-                let ok =
-                    self.sorted.step(&self.field, path, self.state.target.w_star, self.dt, self.parallel);
+                let recorded = self.step % every == 0;
+                let (s, v) = (&mut self.state, &mut self.vel);
+                let record = recorded.then(|| Record {
+                    x: &mut s.x,
+                    w: &mut s.w,
+                    repulsion: &mut v.repulsion,
+                    phi: &mut v.phi,
+                });
+                let ok = self.sorted.step(&self.field, path, s.target.w_star, self.dt, self.parallel, record);
+                if recorded {
+                    // The state stepped from, in robot order (`state` holds it until `unsort`).
+                    self.record(frames);
+                }
                 self.state.target.w_star = self.state.target.advanced(self.dt);
                 self.vel_valid = false;
                 self.step += 1;
@@ -1076,9 +1097,14 @@ mod tests {
                     sim.snapshot(&mut frames);
                     frames
                 };
-                let reference = run(1, Some(1));
+                // The general loop, from the public pieces (the field, then the Euler step).
+                let reference = match s.build().unwrap() {
+                    AnyPointSim::D2(g) => general_loop(&g, 61),
+                    AnyPointSim::D3(g) => general_loop(&g, 61),
+                };
                 let rows = |f: &Frames, k: usize| f.w[k * n..(k + 1) * n].to_vec();
-                for (every, threads) in [(7, threads[0]), (60, threads[1]), (13, threads[1])] {
+                for (every, threads) in [(1, threads[0]), (7, threads[0]), (60, threads[1]), (13, threads[1])]
+                {
                     let got = run(every, threads);
                     let label = format!("case {case} n {n} every {every} threads {threads:?}");
                     // Each recorded row, then the final state.
@@ -1087,7 +1113,15 @@ mod tests {
                         assert_eq!(rows(&got, k), rows(&reference, k * every as usize), "{label} row {k}");
                     }
                     assert_eq!(rows(&got, last), rows(&reference, 60), "{label} end");
-                    assert_eq!(got.x[last * n * dim..], reference.x[60 * n * dim..], "{label} end");
+                    assert_eq!(
+                        got.x[last * n * dim..],
+                        reference.x[60 * n * dim..61 * n * dim],
+                        "{label} end"
+                    );
+                    if every == 1 {
+                        // Every recorded array of every row.
+                        assert_eq!(got, reference, "{label}");
+                    }
                 }
                 // Robots that changed places: storage swaps were exercised.
                 let order = |k: usize| {

@@ -122,6 +122,11 @@ impl<const D: usize> SortedPlatoon<D> {
         }
     }
 
+    /// The robots by position, and the position of the smallest w.
+    pub fn order(&self) -> (&[Idx], usize) {
+        (&self.id, self.start)
+    }
+
     /// Positions whose robot sorts before its predecessor's (circularly on closed paths).
     fn descents(&self, circular: bool, parallel: bool) -> Vec<usize> {
         let (n, w, id) = (self.w.len(), &self.w, &self.id);
@@ -142,7 +147,8 @@ impl<const D: usize> SortedPlatoon<D> {
 
     /// One Euler step of every robot (`path` is `field.path` as its concrete type), the
     /// sorted order then repaired; returns whether every new value is finite (if not, the
-    /// order is left as it was).
+    /// order is left as it was). With `record`, the state stepped from and its terms are
+    /// written there in robot order, for a recorded row.
     pub fn step<P: Path<D> + ?Sized>(
         &mut self,
         field: &Field<D>,
@@ -150,21 +156,50 @@ impl<const D: usize> SortedPlatoon<D> {
         w_star: Real,
         dt: Real,
         parallel: bool,
+        record: Option<Record<'_, D>>,
     ) -> bool {
         let n = self.w.len();
+        let out = record.map(|r| Scatter::new(r, n));
         let circular = field.period().is_some();
         self.next.resize(n, 0.0);
         let (w, id, start) = (&self.w[..], &self.id[..], self.start);
         // The robots at positions `first..`: the step, and the descents of their new w
         // within the chunk (the pairs across chunks are checked after the pass).
         let chunk = |first: usize, xs: &mut [Vector<D>], wn: &mut [Real]| {
-            let finite = step_chunk(field, path, w, id, start, w_star, dt, first, xs, wn);
+            let finite = match out {
+                // SAFETY: `out` holds arrays of n robots, and each robot is at one position
+                // only (`id` is a permutation), handled by one chunk only.
+                Some(out) => unsafe {
+                    step_chunk::<D, P, true>(field, path, w, id, start, w_star, dt, first, xs, wn, out)
+                },
+                None => unsafe {
+                    step_chunk::<D, P, false>(
+                        field,
+                        path,
+                        w,
+                        id,
+                        start,
+                        w_star,
+                        dt,
+                        first,
+                        xs,
+                        wn,
+                        Scatter::NONE,
+                    )
+                },
+            };
             let mut bad = Vec::new();
-            for j in 1..wn.len() {
-                if before(wn[j], wn[j - 1], id[first + j], id[first + j - 1]) {
-                    bad.push(first + j);
+            // Blocks of 8 pairs tested at once (branch-free, so vectorised) for a robot not
+            // after its predecessor (NaN aside), then each pair of such a block exactly.
+            let descends = |j: usize| before(wn[j], wn[j - 1], id[first + j], id[first + j - 1]);
+            let mut j = 1;
+            while j + 8 <= wn.len() {
+                if (j..j + 8).fold(false, |any, k| any | (wn[k] <= wn[k - 1])) {
+                    bad.extend((j..j + 8).filter(|&k| descends(k)).map(|k| first + k));
                 }
+                j += 8;
             }
+            bad.extend((j..wn.len()).filter(|&k| descends(k)).map(|k| first + k));
             (finite, bad)
         };
         let (finite, mut bad, len) = if parallel {
@@ -201,10 +236,70 @@ impl<const D: usize> SortedPlatoon<D> {
     }
 }
 
-/// [`SortedPlatoon::step`]'s work on the robots at positions `first..first + xs.len()`.
+/// The robot-order arrays a recorded step fills: the state it steps from, the repulsion term
+/// Kw D mu and the path error of every robot.
+pub(crate) struct Record<'a, const D: usize> {
+    pub x: &'a mut [Vector<D>],
+    pub w: &'a mut [Real],
+    pub repulsion: &'a mut [Real],
+    pub phi: &'a mut [Vector<D>],
+}
+
+/// [`Record`]'s arrays as pointers, which every chunk of a parallel step writes at the
+/// indices of its robots.
+#[derive(Clone, Copy)]
+struct Scatter<const D: usize> {
+    x: *mut Vector<D>,
+    w: *mut Real,
+    repulsion: *mut Real,
+    phi: *mut Vector<D>,
+}
+
+// SAFETY: the chunks of one step write disjoint elements (see `SortedPlatoon::step`).
+unsafe impl<const D: usize> Send for Scatter<D> {}
+unsafe impl<const D: usize> Sync for Scatter<D> {}
+
+impl<const D: usize> Scatter<D> {
+    /// No arrays (steps that record nothing never write).
+    const NONE: Self = Scatter {
+        x: std::ptr::null_mut(),
+        w: std::ptr::null_mut(),
+        repulsion: std::ptr::null_mut(),
+        phi: std::ptr::null_mut(),
+    };
+
+    fn new(r: Record<'_, D>, n: usize) -> Self {
+        assert!(r.x.len() == n && r.w.len() == n && r.repulsion.len() == n && r.phi.len() == n);
+        Scatter {
+            x: r.x.as_mut_ptr(),
+            w: r.w.as_mut_ptr(),
+            repulsion: r.repulsion.as_mut_ptr(),
+            phi: r.phi.as_mut_ptr(),
+        }
+    }
+
+    /// Writes robot `i`'s row.
+    ///
+    /// # Safety
+    /// `i` is within the arrays, and no other thread writes robot `i` meanwhile.
+    #[inline(always)]
+    unsafe fn put(self, i: usize, x: Vector<D>, w: Real, repulsion: Real, phi: Vector<D>) {
+        *self.x.add(i) = x;
+        *self.w.add(i) = w;
+        *self.repulsion.add(i) = repulsion;
+        *self.phi.add(i) = phi;
+    }
+}
+
+/// [`SortedPlatoon::step`]'s work on the robots at positions `first..first + xs.len()`; with
+/// `RECORD`, their rows into `out` at their indices.
+///
+/// # Safety
+/// With `RECORD`, `out` holds arrays of every robot (`id` indexes them) that no other thread
+/// writes at these robots' indices meanwhile.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn step_chunk<const D: usize, P: Path<D> + ?Sized>(
+unsafe fn step_chunk<const D: usize, P: Path<D> + ?Sized, const RECORD: bool>(
     field: &Field<D>,
     path: &P,
     w: &[Real],
@@ -215,11 +310,14 @@ fn step_chunk<const D: usize, P: Path<D> + ?Sized>(
     first: usize,
     xs: &mut [Vector<D>],
     wn: &mut [Real],
+    out: Scatter<D>,
 ) -> bool {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::available() {
-        // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { step_chunk_avx2(field, path, w, id, start, w_star, dt, first, xs, wn) };
+        // SAFETY: the CPU has AVX2 (checked just above); `out` as the caller guarantees.
+        return unsafe {
+            step_chunk_avx2::<D, P, RECORD>(field, path, w, id, start, w_star, dt, first, xs, wn, out)
+        };
     }
     let period = field.period();
     let mut finite = true;
@@ -229,7 +327,10 @@ fn step_chunk<const D: usize, P: Path<D> + ?Sized>(
         for j in 0..xs.len() {
             let p = p0 + j;
             let mu = walk_at(w, id, start, p, field);
-            let (ux, uw, _, _) = field.terms(xs[j], w[p], f[j], df[j], w_star, period, mu);
+            let (ux, uw, rep, phi) = field.terms(xs[j], w[p], f[j], df[j], w_star, period, mu);
+            if RECORD {
+                out.put(id[p] as usize, xs[j], w[p], rep, phi);
+            }
             (xs[j], wn[j]) = euler_update(xs[j], w[p], ux, uw, dt, period);
             finite &= xs[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
         }
@@ -248,11 +349,11 @@ fn walk_at<const D: usize>(w: &[Real], id: &[Idx], start: usize, p: usize, field
 /// ends), the walk elsewhere; then the law and the update.
 ///
 /// # Safety
-/// The CPU must support AVX2.
+/// The CPU must support AVX2; `out` as for [`step_chunk`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized>(
+unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: bool>(
     field: &Field<D>,
     path: &P,
     w: &[Real],
@@ -263,6 +364,7 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized>(
     first: usize,
     xs: &mut [Vector<D>],
     wn: &mut [Real],
+    out: Scatter<D>,
 ) -> bool {
     use crate::neighbors::sums_lanes;
     use crate::simd::{self, from_array, to_array, WIDTH};
@@ -308,6 +410,13 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized>(
             let xv = simd::coordinates(&xs[j0..j0 + m]);
             let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));
             let law = simd::terms(&g, &xv, wv, &fv, &dfv, w_star, period, mu);
+            if RECORD {
+                let (rep, phi) = (to_array(law.repulsion), law.phi.map(to_array));
+                for l in 0..m {
+                    let (p, j) = (p0 + l, j0 + l);
+                    out.put(id[p] as usize, xs[j], w[p], rep[l], Vector::<D>::from_fn(|d, _| phi[d][l]));
+                }
+            }
             let (xv, wv, not_finite) = simd::euler_update(&xv, wv, &law.ux, law.uw, dt, period);
             let valid = simd::mask(std::array::from_fn(|l| l < m));
             bad = _mm256_or_pd(bad, _mm256_and_pd(not_finite, valid));
@@ -429,7 +538,7 @@ mod timing {
                         let t = std::time::Instant::now();
                         self.pool.install(|| {
                             for _ in 0..reps {
-                                assert!(s.step(self.field, path, 0.0, 0.01, parallel));
+                                assert!(s.step(self.field, path, 0.0, 0.01, parallel, None));
                             }
                         });
                         let ns = t.elapsed().as_secs_f64() / (reps * n) as f64 * 1e9;

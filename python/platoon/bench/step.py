@@ -53,22 +53,25 @@ def core_rates(
 ) -> list[float]:
     """Robot-steps per second of the core stepping a built simulation (as the NumPy baseline
     steps a built platoon: setup excluded), one recorded row per call, for each thread count.
-    The counts take turns run by run, so that a neighbour's load on this shared machine falls
-    on all of them alike rather than on one; each gets its best of ``repeat`` runs."""
+    Each count steps its own simulation, built and warmed up by one call first (its pages
+    touched, its threads started: a long run's steady state, not its first call); the counts
+    take turns call by call, so that a neighbour's load on this shared machine falls on all of
+    them alike rather than on one; each gets its best of ``repeat`` calls."""
     from platoon.simulate import _build
 
-    def run(t: int) -> float:
-        sim = _build(sc, sc.integrator, t)
+    sims = [_build(sc, sc.integrator, t) for t in threads]
+
+    def run(sim) -> float:
         start = time.perf_counter()
         sim.advance(steps, steps)
         return time.perf_counter() - start
 
-    for t in threads:
-        run(t)  # warm up
+    for sim in sims:
+        run(sim)  # warm up
     best_times = [math.inf] * len(threads)
     for _ in range(repeat):
-        for j, t in enumerate(threads):
-            best_times[j] = min(best_times[j], run(t))
+        for j, sim in enumerate(sims):
+            best_times[j] = min(best_times[j], run(sim))
     return [sc.n_robots * steps / b for b in best_times]
 
 
