@@ -1,7 +1,7 @@
 //! Point robots (single integrators, the paper's model and the reference's numeric mode).
 
 use super::lanes;
-use super::sorted::{Record, SortedPlatoon};
+use super::sorted::{Sink, SortedPlatoon};
 use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
 use crate::integrate::{euler_step, euler_update, rk4_step, Integrator, Rk4Scratch, State};
@@ -139,6 +139,38 @@ pub trait Recorder {
             phi: &ps[..n],
         });
     }
+
+    /// Room for one more row of `n` robots of `dim` coordinates, written in place by the
+    /// caller (every value) and then committed by [`Recorder::commit`]; `None` when this
+    /// recorder takes rows by [`Recorder::record`] only.
+    fn slots(&mut self, n: usize, dim: usize) -> Option<Slots> {
+        let _ = (n, dim);
+        None
+    }
+
+    /// Appends the row written into the last [`Recorder::slots`], with its time and target.
+    ///
+    /// # Safety
+    /// Every value of those slots has been written since, and nothing else was recorded.
+    unsafe fn commit(&mut self, t: Real, w_star: Real) {
+        let _ = (t, w_star);
+        unreachable!("commit without slots");
+    }
+}
+
+/// One row's per-robot arrays in a recorder's spare capacity, for a step to write in place
+/// (see [`Recorder::slots`]): `x` and `phi` hold `n * dim` values (robot i's at `i * dim..`),
+/// `w` and `repulsion` `n`.
+#[derive(Debug, Clone, Copy)]
+pub struct Slots {
+    /// Positions.
+    pub x: *mut Real,
+    /// Virtual coordinates.
+    pub w: *mut Real,
+    /// Repulsion terms Kw D mu.
+    pub repulsion: *mut Real,
+    /// Path errors.
+    pub phi: *mut Real,
 }
 
 /// A [`Row`] of `n <= LANE_ROW` robots by lanes, coordinates first (`x[d][i]`, `phi[d][i]`); lanes
@@ -173,6 +205,34 @@ impl Recorder for Frames {
         let n = row.x.len();
         self.x.extend((0..n * D).map(|k| row.x[k / D][k % D]));
         self.path_error.extend((0..n * D).map(|k| row.phi[k / D][k % D]));
+    }
+
+    fn slots(&mut self, n: usize, dim: usize) -> Option<Slots> {
+        assert!(n == self.robots && dim == self.dim);
+        let room = |v: &mut Vec<Real>, k: usize| {
+            v.reserve(k);
+            // SAFETY: `reserve` made room for k values past the length.
+            unsafe { v.as_mut_ptr().add(v.len()) }
+        };
+        Some(Slots {
+            x: room(&mut self.x, n * dim),
+            w: room(&mut self.w, n),
+            repulsion: room(&mut self.repulsion, n),
+            phi: room(&mut self.path_error, n * dim),
+        })
+    }
+
+    unsafe fn commit(&mut self, t: Real, w_star: Real) {
+        let (n, dim) = (self.robots, self.dim);
+        self.t.push(t);
+        self.w_star.push(w_star);
+        // SAFETY: `slots` reserved these values and the caller wrote every one of them.
+        unsafe {
+            self.x.set_len(self.x.len() + n * dim);
+            self.w.set_len(self.w.len() + n);
+            self.repulsion.set_len(self.repulsion.len() + n);
+            self.path_error.set_len(self.path_error.len() + n * dim);
+        }
     }
 
     #[inline(always)]
@@ -457,7 +517,7 @@ where
     /// Writes the sorted storage back into the state, if it holds the state.
     fn unsort(&mut self) {
         if self.sorted_in {
-            self.sorted.store(&mut self.state.x, &mut self.state.w);
+            self.sorted.store(&mut self.state.x, &mut self.state.w, self.parallel);
             self.sorted_in = false;
             self.hood_stale = true;
         }
@@ -480,19 +540,36 @@ where
                     self.sorted.load(&s.x, &s.w, s.target.period.is_some(), self.parallel);
                     self.sorted_in = true;
                 }
-                let recorded = self.step % every == 0;
                 let (s, v) = (&mut self.state, &mut self.vel);
-                let record = recorded.then(|| Record {
-                    x: &mut s.x,
-                    w: &mut s.w,
-                    repulsion: &mut v.repulsion,
-                    phi: &mut v.phi,
-                });
-                let ok = self.sorted.step(&self.field, path, s.target.w_star, self.dt, self.parallel, record);
-                if recorded {
-                    // The state stepped from, in robot order (`state` holds it until `unsort`).
+                let (w_star, t) = (s.target.w_star, self.step as Real * self.dt);
+                let ok = if self.step % every != 0 {
+                    self.sorted.step(&self.field, path, w_star, self.dt, self.parallel, Sink::None)
+                } else if let Some(slots) = frames.slots(s.w.len(), D) {
+                    // The row written straight into the recorder, by every thread.
+                    let ok = self.sorted.step(
+                        &self.field,
+                        path,
+                        w_star,
+                        self.dt,
+                        self.parallel,
+                        Sink::Flat(slots),
+                    );
+                    // SAFETY: the step wrote every robot's values (`Sink`).
+                    unsafe { frames.commit(t, w_star) };
+                    ok
+                } else {
+                    // The state stepped from and its terms, in robot order (`state` holds
+                    // them until `unsort`), for the recorder's `record`.
+                    let sink = Sink::Arrays {
+                        x: &mut s.x,
+                        w: &mut s.w,
+                        repulsion: &mut v.repulsion,
+                        phi: &mut v.phi,
+                    };
+                    let ok = self.sorted.step(&self.field, path, w_star, self.dt, self.parallel, sink);
                     self.record(frames);
-                }
+                    ok
+                };
                 self.state.target.w_star = self.state.target.advanced(self.dt);
                 self.vel_valid = false;
                 self.step += 1;
@@ -1052,6 +1129,15 @@ mod tests {
         }
     }
 
+    /// Frames recorded row by row only (no slots).
+    struct ByRow(Frames);
+
+    impl Recorder for ByRow {
+        fn record<const D: usize>(&mut self, row: &Row<'_, D>) {
+            self.0.record(row)
+        }
+    }
+
     #[test]
     fn sorted_storage_steps_equal_recorded_steps_bit_for_bit() {
         // Recorded steps go through the velocity arrays, the others through the sorted
@@ -1095,6 +1181,12 @@ mod tests {
                     let mut frames = sim.frames(64);
                     sim.advance(60, every, &mut frames).unwrap();
                     sim.snapshot(&mut frames);
+                    // A recorder without slots (rows through the state's arrays) records the same.
+                    let mut sim = PointSimSpec { threads, ..s.clone() }.build().unwrap();
+                    let mut by_row = ByRow(sim.frames(64));
+                    sim.advance(60, every, &mut by_row).unwrap();
+                    sim.snapshot(&mut by_row);
+                    assert_eq!(by_row.0, frames, "rows by `record`, every {every}");
                     frames
                 };
                 // The general loop, from the public pieces (the field, then the Euler step).
@@ -1136,39 +1228,6 @@ mod tests {
             }
         }
         assert!(overtakes >= 4, "only {overtakes} runs reordered");
-    }
-
-    /// Timing aid for large platoons (`cargo test --release large_step_timing -- --ignored --nocapture`).
-    #[test]
-    #[ignore]
-    fn large_step_timing() {
-        let n: usize = std::env::var("PLATOON_N").map(|v| v.parse().unwrap()).unwrap_or(10_000);
-        let threads: usize = std::env::var("PLATOON_THREADS").map(|v| v.parse().unwrap()).unwrap_or(1);
-        let gap = 2.0 * PI / n as f64;
-        for path in [circle(2.0), PathSpec::Lissajous { center: [0.0, 0.0], a: 2.0, b: 0.5 }.build().unwrap()]
-        {
-            let w0: Vec<f64> = (0..n).map(|i| -PI + gap * i as f64).collect();
-            let mut x0 = vec![0.0; 2 * n];
-            path.eval_many(&w0, &mut x0, &mut vec![0.0; 2 * n]);
-            let mut s = spec(path, x0, w0, Integrator::Euler);
-            (s.d_opt, s.r, s.r_top, s.big_r, s.d, s.kw, s.k, s.dt) =
-                (0.9 * gap, 0.5 * gap, 0.1 * gap, 1.35 * gap, (0.9 * gap).min(1.0), 0.8, vec![1.5], 0.05);
-            s.threads = Some(threads);
-            let steps = std::env::var("PLATOON_STEPS")
-                .map_or((20_000_000 / n).max(10) as u64, |v| v.parse().unwrap());
-            let mut best = f64::INFINITY;
-            for _ in 0..3 {
-                let mut sim = s.build().unwrap();
-                let mut frames = sim.frames(1);
-                let t = std::time::Instant::now();
-                sim.advance(steps, steps, &mut frames).unwrap();
-                best = best.min(t.elapsed().as_secs_f64());
-            }
-            println!(
-                "N = {n}, {threads} thread(s): {:.1} ns per robot-step",
-                best / (n as f64 * steps as f64) * 1e9
-            );
-        }
     }
 
     /// Timing aid for profiling (`cargo test --release small_rollout_timing -- --ignored --nocapture`).

@@ -17,6 +17,7 @@ use crate::integrate::euler_update;
 use crate::math::{lanes_of, Real, Vector, LANES};
 use crate::neighbors::{before, by_w, fix, walk, Idx, Sortable, HALO};
 use crate::path::Path;
+use crate::sim::point::Slots;
 use rayon::prelude::*;
 
 /// The robots of a platoon by position in their sorted order (circular from `start` on a
@@ -115,11 +116,32 @@ impl<const D: usize> SortedPlatoon<D> {
         }
     }
 
-    /// Writes the robots back into `x` and `w`, in robot order.
-    pub fn store(&self, x: &mut [Vector<D>], w: &mut [Real]) {
-        for ((xp, &wp), &i) in self.x.iter().zip(&self.w).zip(&self.id) {
-            (x[i as usize], w[i as usize]) = (*xp, wp);
+    /// Writes the robots back into `x` and `w`, in robot order (on the current rayon pool with
+    /// `parallel`).
+    pub fn store(&self, x: &mut [Vector<D>], w: &mut [Real], parallel: bool) {
+        let n = self.w.len();
+        assert!(x.len() == n && w.len() == n);
+        if !parallel {
+            for ((xp, &wp), &i) in self.x.iter().zip(&self.w).zip(&self.id) {
+                (x[i as usize], w[i as usize]) = (*xp, wp);
+            }
+            return;
         }
+        let (xs, ws) = (Shared(x.as_mut_ptr()), Shared(w.as_mut_ptr()));
+        self.x
+            .par_chunks(PAR_CHUNK)
+            .zip(self.w.par_chunks(PAR_CHUNK))
+            .zip(self.id.par_chunks(PAR_CHUNK))
+            .for_each(|((xp, wp), ids)| {
+                for ((xp, &wp), &i) in xp.iter().zip(wp).zip(ids) {
+                    // SAFETY: `id` is a permutation of 0..n (each robot written once, by one
+                    // chunk), and x and w hold n robots.
+                    unsafe {
+                        xs.write(i as usize, *xp);
+                        ws.write(i as usize, wp);
+                    }
+                }
+            });
     }
 
     /// The robots by position, and the position of the smallest w.
@@ -147,8 +169,8 @@ impl<const D: usize> SortedPlatoon<D> {
 
     /// One Euler step of every robot (`path` is `field.path` as its concrete type), the
     /// sorted order then repaired; returns whether every new value is finite (if not, the
-    /// order is left as it was). With `record`, the state stepped from and its terms are
-    /// written there in robot order, for a recorded row.
+    /// order is left as it was). The state stepped from and its terms go to `sink` (every
+    /// robot's).
     pub fn step<P: Path<D> + ?Sized>(
         &mut self,
         field: &Field<D>,
@@ -156,10 +178,10 @@ impl<const D: usize> SortedPlatoon<D> {
         w_star: Real,
         dt: Real,
         parallel: bool,
-        record: Option<Record<'_, D>>,
+        sink: Sink<'_, D>,
     ) -> bool {
         let n = self.w.len();
-        let out = record.map(|r| Scatter::new(r, n));
+        let out = Scatter::new(sink, n);
         let circular = field.period().is_some();
         self.next.resize(n, 0.0);
         let (w, id, start) = (&self.w[..], &self.id[..], self.start);
@@ -236,47 +258,69 @@ impl<const D: usize> SortedPlatoon<D> {
     }
 }
 
-/// The robot-order arrays a recorded step fills: the state it steps from, the repulsion term
-/// Kw D mu and the path error of every robot.
-pub(crate) struct Record<'a, const D: usize> {
-    pub x: &'a mut [Vector<D>],
-    pub w: &'a mut [Real],
-    pub repulsion: &'a mut [Real],
-    pub phi: &'a mut [Vector<D>],
+/// Where a step writes the row of the state it steps from, in robot order: the state, the
+/// repulsion term Kw D mu and the path error of every robot.
+pub(crate) enum Sink<'a, const D: usize> {
+    /// Nowhere (an unrecorded step).
+    None,
+    /// A recorder's slots.
+    Flat(Slots),
+    /// Arrays of every robot.
+    Arrays { x: &'a mut [Vector<D>], w: &'a mut [Real], repulsion: &'a mut [Real], phi: &'a mut [Vector<D>] },
 }
 
-/// [`Record`]'s arrays as pointers, which every chunk of a parallel step writes at the
-/// indices of its robots.
+/// An array that several threads write at disjoint indices.
+#[derive(Clone, Copy)]
+struct Shared<T>(*mut T);
+
+// SAFETY: writers keep to disjoint indices (see each use).
+unsafe impl<T> Send for Shared<T> {}
+unsafe impl<T> Sync for Shared<T> {}
+
+impl<T> Shared<T> {
+    /// # Safety
+    /// `i` is within the array, and no other thread accesses element `i` meanwhile.
+    #[inline(always)]
+    unsafe fn write(&self, i: usize, v: T) {
+        *self.0.add(i) = v;
+    }
+}
+
+/// A [`Sink`]'s arrays, which every chunk of a parallel step writes at the indices of its
+/// robots (x and phi flat: robot i's coordinates at `i * D..`).
 #[derive(Clone, Copy)]
 struct Scatter<const D: usize> {
-    x: *mut Vector<D>,
-    w: *mut Real,
-    repulsion: *mut Real,
-    phi: *mut Vector<D>,
+    x: Shared<Real>,
+    w: Shared<Real>,
+    repulsion: Shared<Real>,
+    phi: Shared<Real>,
 }
 
-// SAFETY: the chunks of one step write disjoint elements (see `SortedPlatoon::step`).
-unsafe impl<const D: usize> Send for Scatter<D> {}
-unsafe impl<const D: usize> Sync for Scatter<D> {}
-
 impl<const D: usize> Scatter<D> {
+    /// The sink's arrays of `n` robots (`None` for [`Sink::None`]).
+    fn new(sink: Sink<'_, D>, n: usize) -> Option<Self> {
+        // A nalgebra vector of D reals is laid out as `[Real; D]` (`repr(C)` over a
+        // `repr(transparent)` array), so a slice of them is a flat array of reals.
+        const { assert!(std::mem::size_of::<Vector<D>>() == D * std::mem::size_of::<Real>()) };
+        const { assert!(std::mem::align_of::<Vector<D>>() == std::mem::align_of::<Real>()) };
+        let (x, w, repulsion, phi) = match sink {
+            Sink::None => return None,
+            Sink::Flat(s) => (s.x, s.w, s.repulsion, s.phi),
+            Sink::Arrays { x, w, repulsion, phi } => {
+                assert!(x.len() == n && w.len() == n && repulsion.len() == n && phi.len() == n);
+                (x.as_mut_ptr().cast(), w.as_mut_ptr(), repulsion.as_mut_ptr(), phi.as_mut_ptr().cast())
+            }
+        };
+        Some(Scatter { x: Shared(x), w: Shared(w), repulsion: Shared(repulsion), phi: Shared(phi) })
+    }
+
     /// No arrays (steps that record nothing never write).
     const NONE: Self = Scatter {
-        x: std::ptr::null_mut(),
-        w: std::ptr::null_mut(),
-        repulsion: std::ptr::null_mut(),
-        phi: std::ptr::null_mut(),
+        x: Shared(std::ptr::null_mut()),
+        w: Shared(std::ptr::null_mut()),
+        repulsion: Shared(std::ptr::null_mut()),
+        phi: Shared(std::ptr::null_mut()),
     };
-
-    fn new(r: Record<'_, D>, n: usize) -> Self {
-        assert!(r.x.len() == n && r.w.len() == n && r.repulsion.len() == n && r.phi.len() == n);
-        Scatter {
-            x: r.x.as_mut_ptr(),
-            w: r.w.as_mut_ptr(),
-            repulsion: r.repulsion.as_mut_ptr(),
-            phi: r.phi.as_mut_ptr(),
-        }
-    }
 
     /// Writes robot `i`'s row.
     ///
@@ -284,10 +328,12 @@ impl<const D: usize> Scatter<D> {
     /// `i` is within the arrays, and no other thread writes robot `i` meanwhile.
     #[inline(always)]
     unsafe fn put(self, i: usize, x: Vector<D>, w: Real, repulsion: Real, phi: Vector<D>) {
-        *self.x.add(i) = x;
-        *self.w.add(i) = w;
-        *self.repulsion.add(i) = repulsion;
-        *self.phi.add(i) = phi;
+        for d in 0..D {
+            self.x.write(i * D + d, x[d]);
+            self.phi.write(i * D + d, phi[d]);
+        }
+        self.w.write(i, w);
+        self.repulsion.write(i, repulsion);
     }
 }
 
@@ -489,65 +535,10 @@ mod tests {
                         assert_eq!((s.x[p], s.w[p].to_bits()), (x[i], wc[i].to_bits()));
                     }
                     let (mut xb, mut wb) = (vec![Vector::<2>::zeros(); n], vec![f64::NAN; n]);
-                    s.store(&mut xb, &mut wb);
+                    s.store(&mut xb, &mut wb, parallel);
                     assert!(xb == x && wb.iter().zip(wc.iter()).all(|(a, b)| a.to_bits() == b.to_bits()));
                 }
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod timing {
-    use super::*;
-    use crate::field::Gains;
-    use crate::path::{AnyPath, PathSpec};
-    use crate::repulsion::{Repulsion, RepulsionKind};
-    use std::f64::consts::PI;
-
-    #[test]
-    #[ignore]
-    fn sorted_step_timing() {
-        let n: usize = std::env::var("PLATOON_N").map(|v| v.parse().unwrap()).unwrap_or(100_000);
-        let gap = 2.0 * PI / n as f64;
-        let AnyPath::D2(path) = (PathSpec::Circle { center: [0.0, 0.0], radius: 2.0 }).build().unwrap()
-        else {
-            panic!()
-        };
-        let rep = Repulsion::new(RepulsionKind::Bounded, 0.5 * gap, 0.1 * gap, 1.35 * gap, 10.0).unwrap();
-        let gains = Gains { k: Vector::<2>::repeat(1.5), speed: 1.0, kw: 0.8, d: 0.9 * gap, c: 0.1 };
-        let field = Field { path: path.clone(), gains, repulsion: rep };
-        let w: Vec<f64> = (0..n).map(|i| -PI + gap * i as f64).collect();
-        let x: Vec<Vector<2>> = w.iter().map(|w| Vector::<2>::new(2.0 * w.cos(), 2.0 * w.sin())).collect();
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        struct Visit<'a> {
-            field: &'a Field<2>,
-            x: &'a [Vector<2>],
-            w: &'a [f64],
-            pool: &'a rayon::ThreadPool,
-        }
-        impl crate::path::PathVisitor<2> for Visit<'_> {
-            type Output = ();
-            fn visit<P: Path<2> + ?Sized>(self, path: &P) {
-                let n = self.w.len();
-                for round in 0..3 {
-                    for parallel in [false, true] {
-                        let mut s = SortedPlatoon::<2>::default();
-                        s.load(self.x, self.w, true, parallel);
-                        let reps = 300;
-                        let t = std::time::Instant::now();
-                        self.pool.install(|| {
-                            for _ in 0..reps {
-                                assert!(s.step(self.field, path, 0.0, 0.01, parallel, None));
-                            }
-                        });
-                        let ns = t.elapsed().as_secs_f64() / (reps * n) as f64 * 1e9;
-                        println!("round {round} parallel {parallel}: {ns:.2} ns per robot-step");
-                    }
-                }
-            }
-        }
-        use crate::path::Dispatch;
-        crate::path::Builtin::dispatch(&*path, Visit { field: &field, x: &x, w: &w, pool: &pool });
     }
 }

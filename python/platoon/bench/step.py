@@ -105,7 +105,9 @@ def main() -> None:
     print("{:10s} {:>8s} {:>14s} {:>15s} {:>10s} {:>9s} {:>6s}".format(*head))
     for kind in ("circle", "lissajous"):
         for n in sizes:
-            steps = max(20, min(20_000, 4_000_000 // n))
+            # About 4e7 robot-steps per call (0.2-0.5 s): a call's fixed costs (taking the
+            # state into sorted order and back, its one recorded row) amortised as in a run.
+            steps = max(40, min(20_000, 40_000_000 // n))
             one, two, ref = bench(n, kind, steps, 7 if n < 1_000_000 else 5)
             print(
                 f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}"
