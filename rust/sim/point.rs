@@ -1,7 +1,7 @@
 //! Point robots (single integrators, the paper's model and the reference's numeric mode).
 
 use super::lanes;
-use super::sorted::{Sink, SortedPlatoon};
+use super::sorted::{Scatter, Sink, SortedPlatoon};
 use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
 use crate::integrate::{euler_step, euler_update, rk4_step, Integrator, Rk4Scratch, State};
@@ -288,6 +288,8 @@ pub struct PointSim<const D: usize> {
     /// Whether the sorted storage's order is newer than the velocity arrays' neighbourhood.
     hood_stale: bool,
     parallel: bool,
+    /// Whether this `advance` call may step on a team of its pool's threads.
+    team: bool,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
 
@@ -352,6 +354,7 @@ where
             sorted_in: false,
             hood_stale: false,
             parallel: n >= PARALLEL_MIN_ROBOTS && spec.threads != Some(1),
+            team: false,
             pool: match spec.threads {
                 Some(0) => {
                     return Err(CoreError::invalid("threads", "must be >= 1 (or unset for all cores)"))
@@ -465,20 +468,38 @@ where
         record_every: u64,
         frames: &mut R,
     ) -> CoreResult<()> {
-        match self.pool.clone() {
+        // Steps may go on a team of the pool's threads (`SortedPlatoon::steps_team`) only
+        // when this call owns its pool's threads: called from outside any rayon pool (a batch
+        // runs rollouts on its pool, whose threads are busy with others), with threads that
+        // each have a core to spin on.
+        self.team = self.parallel && rayon::current_thread_index().is_none() && {
+            static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+            let cores = *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |c| c.get()));
+            let threads =
+                self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
+            threads > 1 && threads <= cores
+        };
+        let result = match self.pool.clone() {
             Some(pool) => pool.install(|| self.advance_here(steps, record_every, frames)),
             None => self.advance_here(steps, record_every, frames),
-        }
+        };
+        self.team = false;
+        result
     }
 
-    fn advance_here<R: Recorder>(&mut self, steps: u64, record_every: u64, frames: &mut R) -> CoreResult<()> {
+    fn advance_here<R: Recorder + Send>(
+        &mut self,
+        steps: u64,
+        record_every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
         struct Visit<'a, const D: usize, R> {
             sim: &'a mut PointSim<D>,
             steps: u64,
             every: u64,
             frames: &'a mut R,
         }
-        impl<const D: usize, R: Recorder> PathVisitor<D> for Visit<'_, D, R>
+        impl<const D: usize, R: Recorder + Send> PathVisitor<D> for Visit<'_, D, R>
         where
             Builtin: Dispatch<D>,
         {
@@ -492,7 +513,7 @@ where
     }
 
     /// The stepping loop, compiled for the path's concrete type (`path` is `self.field.path`).
-    fn advance_with<P: Path<D> + ?Sized, R: Recorder>(
+    fn advance_with<P: Path<D> + ?Sized, R: Recorder + Send>(
         &mut self,
         path: &P,
         steps: u64,
@@ -525,7 +546,7 @@ where
 
     /// [`PointSim::advance_with`]'s loop; `sortable`: whether unrecorded steps may go through
     /// the sorted storage.
-    fn steps_with<P: Path<D> + ?Sized, R: Recorder>(
+    fn steps_with<P: Path<D> + ?Sized, R: Recorder + Send>(
         &mut self,
         path: &P,
         steps: u64,
@@ -533,6 +554,9 @@ where
         frames: &mut R,
         sortable: bool,
     ) -> CoreResult<()> {
+        if sortable && self.team {
+            return self.steps_team(path, steps, every, frames);
+        }
         for _ in 0..steps {
             if sortable {
                 if !self.sorted_in {
@@ -605,6 +629,94 @@ where
             if !ok {
                 return Err(self.non_finite());
             }
+        }
+        Ok(())
+    }
+
+    /// [`PointSim::steps_with`]'s loop through the sorted storage on a team of the pool's
+    /// threads ([`SortedPlatoon::steps_team`]): the same steps, rows and bits as its
+    /// one-step-at-a-time loop, without a fork-join per step.
+    fn steps_team<P: Path<D> + ?Sized, R: Recorder + Send>(
+        &mut self,
+        path: &P,
+        steps: u64,
+        every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
+        if steps == 0 {
+            return Ok(());
+        }
+        if !self.sorted_in {
+            let s = &self.state;
+            self.sorted.load(&s.x, &s.w, s.target.period.is_some(), self.parallel);
+            self.sorted_in = true;
+        }
+        /// What follows a recorded step: the recorder's slots committed, or the row recorded
+        /// from the state's arrays.
+        enum Then {
+            Nothing,
+            Commit(Real, Real),
+            Record,
+        }
+        let (n, dt) = (self.state.w.len(), self.dt);
+        let (state, vel, step, vel_valid) =
+            (&mut self.state, &mut self.vel, &mut self.step, &mut self.vel_valid);
+        let (mut left, mut then, mut failed) = (steps, Then::Nothing, false);
+        let between = |finite: Option<bool>| {
+            if let Some(finite) = finite {
+                match std::mem::replace(&mut then, Then::Nothing) {
+                    Then::Nothing => {}
+                    // SAFETY: the step wrote every robot's values into the slots (`Sink`).
+                    Then::Commit(t, w_star) => unsafe { frames.commit(t, w_star) },
+                    Then::Record => frames.record(&Row {
+                        t: *step as Real * dt,
+                        x: &state.x,
+                        w: &state.w,
+                        w_star: state.target.w_star,
+                        repulsion: &vel.repulsion,
+                        phi: &vel.phi,
+                    }),
+                }
+                state.target.w_star = state.target.advanced(dt);
+                *vel_valid = false;
+                *step += 1;
+                left -= 1;
+                if !finite {
+                    failed = true;
+                    return None;
+                }
+            }
+            if left == 0 {
+                return None;
+            }
+            let (w_star, t) = (state.target.w_star, *step as Real * dt);
+            let out = if *step % every != 0 {
+                None
+            } else if let Some(slots) = frames.slots(n, D) {
+                then = Then::Commit(t, w_star);
+                Scatter::new(Sink::Flat(slots), n)
+            } else {
+                // The state stepped from and its terms, in robot order (`state` holds them
+                // until `unsort`), for the recorder's `record`.
+                then = Then::Record;
+                Scatter::new(
+                    Sink::Arrays {
+                        x: &mut state.x,
+                        w: &mut state.w,
+                        repulsion: &mut vel.repulsion,
+                        phi: &mut vel.phi,
+                    },
+                    n,
+                )
+            };
+            Some((w_star, out))
+        };
+        // SAFETY: a row's arrays (the recorder's slots, or the state's and velocities'
+        // arrays) hold every robot, and nothing touches them until `between` is next called.
+        unsafe { self.sorted.steps_team(&self.field, path, dt, between) };
+        if failed {
+            self.unsort();
+            return Err(self.non_finite());
         }
         Ok(())
     }
@@ -1139,6 +1251,47 @@ mod tests {
     }
 
     #[test]
+    fn a_run_that_goes_non_finite_stops_at_the_same_step_on_any_thread_count() {
+        // sqrt(w), log(w) leave their domain at w <= 0, where the lowest robots are driven.
+        let path = PathSpec::Expression {
+            coords: vec!["sqrt(w)".into(), "log(w)".into()],
+            derivatives: vec![None, None],
+            period: None,
+            constants: vec![],
+        }
+        .build()
+        .unwrap();
+        let n = PARALLEL_MIN_ROBOTS + 500;
+        let gap = 0.001;
+        let w0: Vec<f64> = (0..n).map(|i| 1.0 + gap * i as f64).collect();
+        let x0: Vec<f64> = w0.iter().flat_map(|w| [w.sqrt(), w.ln()]).collect();
+        let mut s = spec(path, x0, w0, Integrator::Euler);
+        s.speed = -1.0;
+        (s.d_opt, s.r, s.r_top, s.big_r, s.d) = (0.9 * gap, 0.5 * gap, 0.1 * gap, 1.35 * gap, 0.5 * gap);
+        let run = |threads: Option<usize>| {
+            let mut sim = PointSimSpec { threads, ..s.clone() }.build().unwrap();
+            let mut frames = sim.frames(64);
+            let err = sim.advance(1000, 3, &mut frames).unwrap_err();
+            (err.to_string(), frames)
+        };
+        let (serial, rows) = run(Some(1));
+        assert!(serial.contains("non-finite at step") && !serial.contains("at step 0,"), "{serial}");
+        assert!(rows.t.len() > 2, "{serial}: {} rows", rows.t.len());
+        assert!(rows.path_error.iter().any(|v| v.is_nan()), "no robot left the domain before the end");
+        for threads in [Some(2), None, Some(3)] {
+            let (e, f) = run(threads);
+            assert_eq!(e, serial, "threads {threads:?}");
+            assert_eq!(f.t, rows.t, "threads {threads:?}");
+            // Bit for bit: the last rows hold the NaN path errors of robots past w = 0.
+            let bits = |f: &Frames| {
+                [&f.x, &f.w, &f.w_star, &f.repulsion, &f.path_error]
+                    .map(|a| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+            };
+            assert!(bits(&f) == bits(&rows), "threads {threads:?}: the rows differ");
+        }
+    }
+
+    #[test]
     fn sorted_storage_steps_equal_recorded_steps_bit_for_bit() {
         // Recorded steps go through the velocity arrays, the others through the sorted
         // storage: closed and open paths, 2-D and 3-D, robots numbered in and out of order,
@@ -1152,8 +1305,12 @@ mod tests {
         ];
         let mut overtakes = 0;
         for (case, path) in paths.into_iter().enumerate() {
-            for (n, threads) in [(400usize, [Some(1), Some(1)]), (PARALLEL_MIN_ROBOTS + 500, [Some(2), None])]
-            {
+            // On 2 or more threads, a team (`SortedPlatoon::steps_team`), of 3 threads where the
+            // machine has 3 cores (on fewer, a fork-join per step).
+            for (n, threads) in [
+                (400usize, [Some(1), Some(1), Some(1)]),
+                (PARALLEL_MIN_ROBOTS + 500, [Some(2), None, Some(3)]),
+            ] {
                 let (crowded, scrambled, kind) = (
                     case % 2 == 1,
                     (case + n) % 2 == 0,
@@ -1195,7 +1352,7 @@ mod tests {
                     AnyPointSim::D3(g) => general_loop(&g, 61),
                 };
                 let rows = |f: &Frames, k: usize| f.w[k * n..(k + 1) * n].to_vec();
-                for (every, threads) in [(1, threads[0]), (7, threads[0]), (60, threads[1]), (13, threads[1])]
+                for (every, threads) in [(1, threads[0]), (7, threads[2]), (60, threads[1]), (13, threads[0])]
                 {
                     let got = run(every, threads);
                     let label = format!("case {case} n {n} every {every} threads {threads:?}");

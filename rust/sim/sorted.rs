@@ -182,49 +182,14 @@ impl<const D: usize> SortedPlatoon<D> {
     ) -> bool {
         let n = self.w.len();
         let out = Scatter::new(sink, n);
-        let circular = field.period().is_some();
         self.next.resize(n, 0.0);
         let (w, id, start) = (&self.w[..], &self.id[..], self.start);
-        // The robots at positions `first..`: the step, and the descents of their new w
-        // within the chunk (the pairs across chunks are checked after the pass).
         let chunk = |first: usize, xs: &mut [Vector<D>], wn: &mut [Real]| {
-            let finite = match out {
-                // SAFETY: `out` holds arrays of n robots, and each robot is at one position
-                // only (`id` is a permutation), handled by one chunk only.
-                Some(out) => unsafe {
-                    step_chunk::<D, P, true>(field, path, w, id, start, w_star, dt, first, xs, wn, out)
-                },
-                None => unsafe {
-                    step_chunk::<D, P, false>(
-                        field,
-                        path,
-                        w,
-                        id,
-                        start,
-                        w_star,
-                        dt,
-                        first,
-                        xs,
-                        wn,
-                        Scatter::NONE,
-                    )
-                },
-            };
-            let mut bad = Vec::new();
-            // Blocks of 8 pairs tested at once (branch-free, so vectorised) for a robot not
-            // after its predecessor (NaN aside), then each pair of such a block exactly.
-            let descends = |j: usize| before(wn[j], wn[j - 1], id[first + j], id[first + j - 1]);
-            let mut j = 1;
-            while j + 8 <= wn.len() {
-                if (j..j + 8).fold(false, |any, k| any | (wn[k] <= wn[k - 1])) {
-                    bad.extend((j..j + 8).filter(|&k| descends(k)).map(|k| first + k));
-                }
-                j += 8;
-            }
-            bad.extend((j..wn.len()).filter(|&k| descends(k)).map(|k| first + k));
-            (finite, bad)
+            // SAFETY: `out` holds arrays of n robots (`Scatter::new`), and each robot is at
+            // one position only (`id` is a permutation), handled by one chunk only.
+            unsafe { pass(field, path, w, id, start, w_star, dt, first, xs, wn, out) }
         };
-        let (finite, mut bad, len) = if parallel {
+        let (finite, bad, len) = if parallel {
             let (finite, bad) = self
                 .x
                 .par_chunks_mut(PAR_CHUNK)
@@ -243,6 +208,21 @@ impl<const D: usize> SortedPlatoon<D> {
             let (finite, bad) = chunk(0, &mut self.x, &mut self.next);
             (finite, bad, n)
         };
+        self.finish(finite, bad, len, field.period().is_some(), parallel)
+    }
+
+    /// A step's end once every chunk's pass is done: the new w in place and, if every value
+    /// is `finite`, the order repaired from the descents `bad` found within the chunks of
+    /// `len` positions and those across them; returns `finite`.
+    fn finish(
+        &mut self,
+        finite: bool,
+        mut bad: Vec<usize>,
+        len: usize,
+        circular: bool,
+        parallel: bool,
+    ) -> bool {
+        let n = self.w.len();
         std::mem::swap(&mut self.w, &mut self.next);
         if !finite {
             return false;
@@ -256,6 +236,247 @@ impl<const D: usize> SortedPlatoon<D> {
         self.reorder(bad, circular, parallel);
         true
     }
+
+    /// Steps on a team of the current rayon pool's threads that stays together for the whole
+    /// run: each thread steps the same chunks of positions every step (as [`Self::step`]
+    /// chunks them), and the threads meet at a barrier after each step's pass and after its
+    /// end, which one thread (the leader) does alone: the repair, and `between`. A fork-join
+    /// per step (`step` with `parallel`) has the pool's idle threads fall asleep between
+    /// steps, and every step then waits for them to wake up (tens of microseconds on a
+    /// virtual machine: some 15% of a step of 10^5 robots on two threads).
+    ///
+    /// `between(None)` is called before the first step, `between(Some(finite))` after each:
+    /// it returns the next step's virtual target and where its row goes, or `None` to stop
+    /// (it must stop after a step that was not finite). The same bits as `step`'s.
+    ///
+    /// # Safety
+    /// The arrays of a [`Scatter`] that `between` returns hold every robot and are not
+    /// accessed by anything else until `between` is next called.
+    pub unsafe fn steps_team<P, F>(&mut self, field: &Field<D>, path: &P, dt: Real, between: F)
+    where
+        P: Path<D> + ?Sized,
+        F: FnMut(Option<bool>) -> Option<(Real, Option<Scatter<D>>)> + Send,
+    {
+        let circular = field.period().is_some();
+        let threads = rayon::current_num_threads();
+        let chunks = self.w.len().div_ceil(PAR_CHUNK);
+        self.next.resize(self.w.len(), 0.0);
+        let team = Team {
+            barrier: SpinBarrier::new(threads),
+            lead: Exclusive::new(Lead { sorted: self, between }),
+            plan: Exclusive::new(None),
+            done: (0..threads).map(|_| std::sync::Mutex::new((true, Vec::new()))).collect(),
+        };
+        // SAFETY: each phase's accesses are exclusive as `Team` documents: the leader alone
+        // between the barriers, every thread its own chunks (and reads) during a pass.
+        let work = |k: usize| unsafe {
+            if k == 0 {
+                let lead = team.lead.get();
+                *team.plan.get() = (lead.between)(None).map(|(w_star, out)| lead.sorted.plan(w_star, out));
+            }
+            team.barrier.wait();
+            while let Some(plan) = *team.plan.read() {
+                let (w, id) = (plan.w.slice(plan.n), plan.id.slice(plan.n));
+                let mut done = (true, Vec::new());
+                for c in (k * chunks / threads)..((k + 1) * chunks / threads) {
+                    let first = c * PAR_CHUNK;
+                    let len = PAR_CHUNK.min(plan.n - first);
+                    let xs = std::slice::from_raw_parts_mut(plan.x.0.add(first), len);
+                    let wn = std::slice::from_raw_parts_mut(plan.next.0.add(first), len);
+                    let (finite, bad) =
+                        pass(field, path, w, id, plan.start, plan.w_star, dt, first, xs, wn, plan.out);
+                    done.0 &= finite;
+                    done.1.extend(bad);
+                }
+                *team.done[k].lock().unwrap_or_else(|e| e.into_inner()) = done;
+                team.barrier.wait();
+                if k == 0 {
+                    let lead = team.lead.get();
+                    let (mut finite, mut bad) = (true, Vec::new());
+                    for d in &team.done {
+                        let mut d = d.lock().unwrap_or_else(|e| e.into_inner());
+                        finite &= d.0;
+                        bad.append(&mut d.1);
+                    }
+                    let finite = lead.sorted.finish(finite, bad, PAR_CHUNK, circular, false);
+                    *team.plan.get() =
+                        (lead.between)(Some(finite)).map(|(w_star, out)| lead.sorted.plan(w_star, out));
+                }
+                team.barrier.wait();
+            }
+        };
+        rayon::broadcast(|ctx| {
+            // A thread that panics stops the others at their next barrier instead of leaving
+            // them waiting for it.
+            let guard = Abort(&team.barrier);
+            work(ctx.index());
+            std::mem::forget(guard);
+        });
+    }
+
+    /// A team step's pointers into the storage (valid until the storage next changes).
+    fn plan(&mut self, w_star: Real, out: Option<Scatter<D>>) -> Plan<D> {
+        Plan {
+            x: Shared(self.x.as_mut_ptr()),
+            next: Shared(self.next.as_mut_ptr()),
+            w: Shared(self.w.as_mut_ptr()),
+            id: Shared(self.id.as_mut_ptr()),
+            n: self.w.len(),
+            start: self.start,
+            w_star,
+            out,
+        }
+    }
+}
+
+/// What every thread of a team steps from: the storage's arrays, the virtual target and where
+/// the row goes.
+#[derive(Clone, Copy)]
+struct Plan<const D: usize> {
+    x: Shared<Vector<D>>,
+    next: Shared<Real>,
+    w: Shared<Real>,
+    id: Shared<Idx>,
+    n: usize,
+    start: usize,
+    w_star: Real,
+    out: Option<Scatter<D>>,
+}
+
+/// What the leader of a team has alone.
+struct Lead<'a, const D: usize, F> {
+    sorted: &'a mut SortedPlatoon<D>,
+    between: F,
+}
+
+/// A team of threads stepping together ([`SortedPlatoon::steps_team`]). Between two
+/// barriers, either the leader alone touches `lead` and writes `plan`, or every thread reads
+/// `plan` and the storage through it, writes its own chunks of `x` and `next` and its entry of
+/// `done`, and writes `out` at its robots' indices.
+struct Team<'a, const D: usize, F> {
+    barrier: SpinBarrier,
+    lead: Exclusive<Lead<'a, D, F>>,
+    plan: Exclusive<Option<Plan<D>>>,
+    done: Vec<std::sync::Mutex<(bool, Vec<usize>)>>,
+}
+
+/// A value that threads take turns at, exclusively, as their barriers order them.
+struct Exclusive<T>(std::cell::UnsafeCell<T>);
+
+// SAFETY: accesses are exclusive (see each use), and the value is sent between threads.
+unsafe impl<T: Send> Sync for Exclusive<T> {}
+
+impl<T> Exclusive<T> {
+    fn new(v: T) -> Self {
+        Exclusive(std::cell::UnsafeCell::new(v))
+    }
+
+    /// # Safety
+    /// No other thread accesses the value until this thread next passes a barrier.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn get(&self) -> &mut T {
+        &mut *self.0.get()
+    }
+
+    /// # Safety
+    /// No thread writes the value until this thread next passes a barrier (`T` is then read
+    /// by several threads at once: it must be `Sync`).
+    unsafe fn read(&self) -> &T
+    where
+        T: Sync,
+    {
+        &*self.0.get()
+    }
+}
+
+/// A barrier for threads that each have a core: they spin while they wait (then yield, in
+/// case they share one), so that none falls asleep between two steps.
+struct SpinBarrier {
+    threads: usize,
+    arrived: std::sync::atomic::AtomicUsize,
+    generation: std::sync::atomic::AtomicUsize,
+    aborted: std::sync::atomic::AtomicBool,
+}
+
+impl SpinBarrier {
+    fn new(threads: usize) -> Self {
+        SpinBarrier { threads, arrived: 0.into(), generation: 0.into(), aborted: false.into() }
+    }
+
+    /// Waits until every thread has called `wait` as often as this one (everything each did
+    /// before is then visible to all); panics if a thread panicked instead.
+    fn wait(&self) {
+        use std::sync::atomic::Ordering::{AcqRel, Acquire, Relaxed, Release};
+        let generation = self.generation.load(Acquire);
+        if self.arrived.fetch_add(1, AcqRel) + 1 == self.threads {
+            self.arrived.store(0, Relaxed);
+            self.generation.fetch_add(1, Release);
+            return;
+        }
+        let mut spins = 0u32;
+        while self.generation.load(Acquire) == generation {
+            assert!(!self.aborted.load(Relaxed), "another thread of the team panicked");
+            if spins < 1 << 12 {
+                spins += 1;
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
+        }
+    }
+}
+
+/// Marks its barrier aborted when dropped (by a panic: it is forgotten otherwise).
+struct Abort<'a>(&'a SpinBarrier);
+
+impl Drop for Abort<'_> {
+    fn drop(&mut self) {
+        self.0.aborted.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+/// A step's pass over the robots at positions `first..first + xs.len()` (their new x in
+/// place, their new w into `wn`, their rows into `out`), and the descents of their new w
+/// within these positions: whether every value is finite, and the descents.
+///
+/// # Safety
+/// As for [`step_chunk`] with `out`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn pass<const D: usize, P: Path<D> + ?Sized>(
+    field: &Field<D>,
+    path: &P,
+    w: &[Real],
+    id: &[Idx],
+    start: usize,
+    w_star: Real,
+    dt: Real,
+    first: usize,
+    xs: &mut [Vector<D>],
+    wn: &mut [Real],
+    out: Option<Scatter<D>>,
+) -> (bool, Vec<usize>) {
+    let finite = match out {
+        Some(out) => unsafe {
+            step_chunk::<D, P, true>(field, path, w, id, start, w_star, dt, first, xs, wn, out)
+        },
+        None => unsafe {
+            step_chunk::<D, P, false>(field, path, w, id, start, w_star, dt, first, xs, wn, Scatter::NONE)
+        },
+    };
+    let mut bad = Vec::new();
+    // Blocks of 8 pairs tested at once (branch-free, so vectorised) for a robot not after its
+    // predecessor (NaN aside), then each pair of such a block exactly.
+    let descends = |j: usize| before(wn[j], wn[j - 1], id[first + j], id[first + j - 1]);
+    let mut j = 1;
+    while j + 8 <= wn.len() {
+        if (j..j + 8).fold(false, |any, k| any | (wn[k] <= wn[k - 1])) {
+            bad.extend((j..j + 8).filter(|&k| descends(k)).map(|k| first + k));
+        }
+        j += 8;
+    }
+    bad.extend((j..wn.len()).filter(|&k| descends(k)).map(|k| first + k));
+    (finite, bad)
 }
 
 /// Where a step writes the row of the state it steps from, in robot order: the state, the
@@ -284,12 +505,19 @@ impl<T> Shared<T> {
     unsafe fn write(&self, i: usize, v: T) {
         *self.0.add(i) = v;
     }
+
+    /// # Safety
+    /// The array holds `n` elements, which no thread writes while the slice lives.
+    #[inline(always)]
+    unsafe fn slice<'a>(&self, n: usize) -> &'a [T] {
+        std::slice::from_raw_parts(self.0, n)
+    }
 }
 
 /// A [`Sink`]'s arrays, which every chunk of a parallel step writes at the indices of its
 /// robots (x and phi flat: robot i's coordinates at `i * D..`).
 #[derive(Clone, Copy)]
-struct Scatter<const D: usize> {
+pub(crate) struct Scatter<const D: usize> {
     x: Shared<Real>,
     w: Shared<Real>,
     repulsion: Shared<Real>,
@@ -298,7 +526,7 @@ struct Scatter<const D: usize> {
 
 impl<const D: usize> Scatter<D> {
     /// The sink's arrays of `n` robots (`None` for [`Sink::None`]).
-    fn new(sink: Sink<'_, D>, n: usize) -> Option<Self> {
+    pub(crate) fn new(sink: Sink<'_, D>, n: usize) -> Option<Self> {
         // A nalgebra vector of D reals is laid out as `[Real; D]` (`repr(C)` over a
         // `repr(transparent)` array), so a slice of them is a flat array of reals.
         const { assert!(std::mem::size_of::<Vector<D>>() == D * std::mem::size_of::<Real>()) };
