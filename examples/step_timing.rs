@@ -1,5 +1,5 @@
 //! Robot-steps per second of a large platoon on the circle, serial and on two threads
-//! (`cargo run --release --example step_timing -- [N] [steps]`): the Rust side of
+//! (`cargo run --release --example step_timing -- [N] [steps] [rounds]`): the Rust side of
 //! `platoon bench step`, without Python.
 
 use _core::integrate::Integrator;
@@ -12,6 +12,8 @@ fn main() {
     let args: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
     let n = args.first().copied().unwrap_or(100_000);
     let steps = args.get(1).copied().unwrap_or(400) as u64;
+    // Each thread count's best of `rounds` calls, taking turns (the machine may be shared).
+    let rounds = args.get(2).copied().unwrap_or(6).max(2);
     let gap = 2.0 * PI / n as f64;
     for (name, path) in [
         ("circle", PathSpec::Circle { center: [0.0, 0.0], radius: 2.0 }),
@@ -43,7 +45,7 @@ fn main() {
         };
         let mut sims: Vec<_> = [1, 2].map(|t| spec(t).build().expect("a valid spec")).into();
         let mut best = [f64::INFINITY; 2];
-        for round in 0..6 {
+        for round in 0..rounds {
             for (k, sim) in sims.iter_mut().enumerate() {
                 let mut frames = sim.frames(1);
                 let t = std::time::Instant::now();

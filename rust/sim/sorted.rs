@@ -8,6 +8,9 @@
 //! Robots that change places (rare once a platoon forms) are swapped in storage; their
 //! indices travel with them, for ties and for the way back to robot order.
 //!
+//! On several threads, a run's steps go on a team of threads that stays together for the
+//! whole run ([`SortedPlatoon::steps_team`]) rather than a fork-join per step.
+//!
 //! Every number is computed as by [`crate::field::Field::velocities`] and
 //! [`crate::integrate::euler_step`] (the same sums in the same order, the same law and update),
 //! so the steps are bit-identical to the general loop's, for any thread count.
@@ -238,8 +241,9 @@ impl<const D: usize> SortedPlatoon<D> {
     }
 
     /// Steps on a team of the current rayon pool's threads that stays together for the whole
-    /// run: each thread steps the same chunks of positions every step (as [`Self::step`]
-    /// chunks them), and the threads meet at a barrier after each step's pass and after its
+    /// run: each thread steps its share of a step's chunks of positions, then helps with what
+    /// is left of the others' (chunked as by [`Self::step`]: the same numbers whichever
+    /// thread takes which), and the threads meet at a barrier after each step's pass and after its
     /// end, which one thread (the leader) does alone: the repair, and `between`. A fork-join
     /// per step (`step` with `parallel`) has the pool's idle threads fall asleep between
     /// steps, and every step then waits for them to wake up (tens of microseconds on a
@@ -257,15 +261,19 @@ impl<const D: usize> SortedPlatoon<D> {
         P: Path<D> + ?Sized,
         F: FnMut(Option<bool>) -> Option<(Real, Option<Scatter<D>>)> + Send,
     {
+        use std::sync::atomic::Ordering::Relaxed;
         let circular = field.period().is_some();
         let threads = rayon::current_num_threads();
         let chunks = self.w.len().div_ceil(PAR_CHUNK);
+        // Thread v's share of a step's chunks: share(v)..share(v + 1).
+        let share = |v: usize| v * chunks / threads;
         self.next.resize(self.w.len(), 0.0);
         let team = Team {
             barrier: SpinBarrier::new(threads),
             lead: Exclusive::new(Lead { sorted: self, between }),
             plan: Exclusive::new(None),
-            done: (0..threads).map(|_| std::sync::Mutex::new((true, Vec::new()))).collect(),
+            done: (0..threads).map(|_| std::sync::Mutex::new((true, Vec::new(), 0))).collect(),
+            cursors: (0..threads).map(|v| Cursor(share(v).into())).collect(),
         };
         // SAFETY: each phase's accesses are exclusive as `Team` documents: the leader alone
         // between the barriers, every thread its own chunks (and reads) during a pass.
@@ -277,28 +285,43 @@ impl<const D: usize> SortedPlatoon<D> {
             team.barrier.wait();
             while let Some(plan) = *team.plan.read() {
                 let (w, id) = (plan.w.slice(plan.n), plan.id.slice(plan.n));
-                let mut done = (true, Vec::new());
-                for c in (k * chunks / threads)..((k + 1) * chunks / threads) {
-                    let first = c * PAR_CHUNK;
-                    let len = PAR_CHUNK.min(plan.n - first);
-                    let xs = std::slice::from_raw_parts_mut(plan.x.0.add(first), len);
-                    let wn = std::slice::from_raw_parts_mut(plan.next.0.add(first), len);
-                    let (finite, bad) =
-                        pass(field, path, w, id, plan.start, plan.w_star, dt, first, xs, wn, plan.out);
-                    done.0 &= finite;
-                    done.1.extend(bad);
+                let mut done = (true, Vec::new(), 0);
+                // Each thread's own share of the chunks first (the same every step, so it stays
+                // in that core's cache), then what is left of the others' (so that a thread
+                // slowed down, by a neighbour on its core say, does not hold the others up).
+                for v in (k..threads).chain(0..k) {
+                    loop {
+                        let c = team.cursors[v].0.fetch_add(1, Relaxed);
+                        if c >= share(v + 1) {
+                            break;
+                        }
+                        let first = c * PAR_CHUNK;
+                        let len = PAR_CHUNK.min(plan.n - first);
+                        let xs = std::slice::from_raw_parts_mut(plan.x.0.add(first), len);
+                        let wn = std::slice::from_raw_parts_mut(plan.next.0.add(first), len);
+                        let (finite, bad) =
+                            pass(field, path, w, id, plan.start, plan.w_star, dt, first, xs, wn, plan.out);
+                        done.0 &= finite;
+                        done.1.extend(bad);
+                        done.2 += 1;
+                    }
                 }
                 *team.done[k].lock().unwrap_or_else(|e| e.into_inner()) = done;
                 team.barrier.wait();
                 if k == 0 {
                     let lead = team.lead.get();
-                    let (mut finite, mut bad) = (true, Vec::new());
+                    let (mut finite, mut bad, mut passed) = (true, Vec::new(), 0);
                     for d in &team.done {
                         let mut d = d.lock().unwrap_or_else(|e| e.into_inner());
                         finite &= d.0;
                         bad.append(&mut d.1);
+                        passed += d.2;
                     }
+                    assert_eq!(passed, chunks, "every chunk of a step taken once");
                     let finite = lead.sorted.finish(finite, bad, PAR_CHUNK, circular, false);
+                    for (v, cursor) in team.cursors.iter().enumerate() {
+                        cursor.0.store(share(v), Relaxed);
+                    }
                     *team.plan.get() =
                         (lead.between)(Some(finite)).map(|(w_star, out)| lead.sorted.plan(w_star, out));
                 }
@@ -351,14 +374,21 @@ struct Lead<'a, const D: usize, F> {
 
 /// A team of threads stepping together ([`SortedPlatoon::steps_team`]). Between two
 /// barriers, either the leader alone touches `lead` and writes `plan`, or every thread reads
-/// `plan` and the storage through it, writes its own chunks of `x` and `next` and its entry of
-/// `done`, and writes `out` at its robots' indices.
+/// `plan` and the storage through it, writes the chunks of `x` and `next` it took from
+/// `cursors` and its entry of `done`, and writes `out` at its robots' indices.
 struct Team<'a, const D: usize, F> {
     barrier: SpinBarrier,
     lead: Exclusive<Lead<'a, D, F>>,
     plan: Exclusive<Option<Plan<D>>>,
-    done: Vec<std::sync::Mutex<(bool, Vec<usize>)>>,
+    /// Each thread's pass: whether its values were finite, its descents, its chunks.
+    done: Vec<std::sync::Mutex<(bool, Vec<usize>, usize)>>,
+    /// The next chunk of each thread's share that no thread has taken.
+    cursors: Vec<Cursor>,
 }
+
+/// A cursor in a cache line of its own (its thread updates it chunk by chunk).
+#[repr(align(128))]
+struct Cursor(std::sync::atomic::AtomicUsize);
 
 /// A value that threads take turns at, exclusively, as their barriers order them.
 struct Exclusive<T>(std::cell::UnsafeCell<T>);
