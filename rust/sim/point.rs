@@ -1084,16 +1084,21 @@ mod tests {
         assert!((3.6..4.4).contains(&order), "observed order {order}");
     }
 
-    #[test]
-    fn leaving_an_expression_domain_stops_the_run() {
-        let path = PathSpec::Expression {
+    /// (sqrt(w), log(w)): leaves its domain at w <= 0.
+    fn sqrt_log() -> AnyPath {
+        PathSpec::Expression {
             coords: vec!["sqrt(w)".into(), "log(w)".into()],
             derivatives: vec![None, None],
             period: None,
             constants: vec![],
         }
         .build()
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn leaving_an_expression_domain_stops_the_run() {
+        let path = sqrt_log();
         let mut s = spec(path, vec![1.0, 0.0], vec![0.3], Integrator::Euler);
         s.speed = -1.0;
         let mut sim = s.build().unwrap();
@@ -1253,14 +1258,7 @@ mod tests {
     #[test]
     fn a_run_that_goes_non_finite_stops_at_the_same_step_on_any_thread_count() {
         // sqrt(w), log(w) leave their domain at w <= 0, where the lowest robots are driven.
-        let path = PathSpec::Expression {
-            coords: vec!["sqrt(w)".into(), "log(w)".into()],
-            derivatives: vec![None, None],
-            period: None,
-            constants: vec![],
-        }
-        .build()
-        .unwrap();
+        let path = sqrt_log();
         let n = PARALLEL_MIN_ROBOTS + 500;
         let gap = 0.001;
         let w0: Vec<f64> = (0..n).map(|i| 1.0 + gap * i as f64).collect();
