@@ -535,6 +535,15 @@ where
         result
     }
 
+    /// Takes the state into the sorted storage, unless it holds the state already.
+    fn sort_in(&mut self) {
+        if !self.sorted_in {
+            let s = &self.state;
+            self.sorted.load(&s.x, &s.w, s.target.period.is_some(), self.parallel);
+            self.sorted_in = true;
+        }
+    }
+
     /// Writes the sorted storage back into the state, if it holds the state.
     fn unsort(&mut self) {
         if self.sorted_in {
@@ -559,11 +568,7 @@ where
         }
         for _ in 0..steps {
             if sortable {
-                if !self.sorted_in {
-                    let s = &self.state;
-                    self.sorted.load(&s.x, &s.w, s.target.period.is_some(), self.parallel);
-                    self.sorted_in = true;
-                }
+                self.sort_in();
                 let (s, v) = (&mut self.state, &mut self.vel);
                 let (w_star, t) = (s.target.w_star, self.step as Real * self.dt);
                 let ok = if self.step % every != 0 {
@@ -646,11 +651,7 @@ where
         if steps == 0 {
             return Ok(());
         }
-        if !self.sorted_in {
-            let s = &self.state;
-            self.sorted.load(&s.x, &s.w, s.target.period.is_some(), self.parallel);
-            self.sorted_in = true;
-        }
+        self.sort_in();
         /// What follows a recorded step: the recorder's slots committed, or the row recorded
         /// from the state's arrays.
         enum Then {

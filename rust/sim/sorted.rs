@@ -186,11 +186,11 @@ impl<const D: usize> SortedPlatoon<D> {
         let n = self.w.len();
         let out = Scatter::new(sink, n);
         self.next.resize(n, 0.0);
-        let (w, id, start) = (&self.w[..], &self.id[..], self.start);
+        let from = From { field, path, w: &self.w, id: &self.id, start: self.start, w_star, dt };
         let chunk = |first: usize, xs: &mut [Vector<D>], wn: &mut [Real]| {
             // SAFETY: `out` holds arrays of n robots (`Scatter::new`), and each robot is at
             // one position only (`id` is a permutation), handled by one chunk only.
-            unsafe { pass(field, path, w, id, start, w_star, dt, first, xs, wn, out) }
+            unsafe { pass(&from, first, xs, wn, out) }
         };
         let (finite, bad, len) = if parallel {
             let (finite, bad) = self
@@ -285,6 +285,7 @@ impl<const D: usize> SortedPlatoon<D> {
             team.barrier.wait();
             while let Some(plan) = *team.plan.read() {
                 let (w, id) = (plan.w.slice(plan.n), plan.id.slice(plan.n));
+                let from = From { field, path, w, id, start: plan.start, w_star: plan.w_star, dt };
                 let mut done = (true, Vec::new(), 0);
                 // Each thread's own share of the chunks first (the same every step, so it stays
                 // in that core's cache), then what is left of the others' (so that a thread
@@ -299,8 +300,7 @@ impl<const D: usize> SortedPlatoon<D> {
                         let len = PAR_CHUNK.min(plan.n - first);
                         let xs = std::slice::from_raw_parts_mut(plan.x.0.add(first), len);
                         let wn = std::slice::from_raw_parts_mut(plan.next.0.add(first), len);
-                        let (finite, bad) =
-                            pass(field, path, w, id, plan.start, plan.w_star, dt, first, xs, wn, plan.out);
+                        let (finite, bad) = pass(&from, first, xs, wn, plan.out);
                         done.0 &= finite;
                         done.1.extend(bad);
                         done.2 += 1;
@@ -465,34 +465,45 @@ impl Drop for Abort<'_> {
     }
 }
 
+/// What every chunk of a step steps from: the field, the path as its concrete type (`path` is
+/// `field.path`), the storage's w and robot indices, the position of the smallest w, the
+/// virtual target and the time step.
+struct From<'a, const D: usize, P: ?Sized> {
+    field: &'a Field<D>,
+    path: &'a P,
+    w: &'a [Real],
+    id: &'a [Idx],
+    start: usize,
+    w_star: Real,
+    dt: Real,
+}
+
+impl<const D: usize, P: ?Sized> Clone for From<'_, D, P> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<const D: usize, P: ?Sized> Copy for From<'_, D, P> {}
+
 /// A step's pass over the robots at positions `first..first + xs.len()` (their new x in
 /// place, their new w into `wn`, their rows into `out`), and the descents of their new w
 /// within these positions: whether every value is finite, and the descents.
 ///
 /// # Safety
 /// As for [`step_chunk`] with `out`.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn pass<const D: usize, P: Path<D> + ?Sized>(
-    field: &Field<D>,
-    path: &P,
-    w: &[Real],
-    id: &[Idx],
-    start: usize,
-    w_star: Real,
-    dt: Real,
+    from: &From<'_, D, P>,
     first: usize,
     xs: &mut [Vector<D>],
     wn: &mut [Real],
     out: Option<Scatter<D>>,
 ) -> (bool, Vec<usize>) {
+    let id = from.id;
     let finite = match out {
-        Some(out) => unsafe {
-            step_chunk::<D, P, true>(field, path, w, id, start, w_star, dt, first, xs, wn, out)
-        },
-        None => unsafe {
-            step_chunk::<D, P, false>(field, path, w, id, start, w_star, dt, first, xs, wn, Scatter::NONE)
-        },
+        Some(out) => unsafe { step_chunk::<D, P, true>(from, first, xs, wn, out) },
+        None => unsafe { step_chunk::<D, P, false>(from, first, xs, wn, Scatter::NONE) },
     };
     let mut bad = Vec::new();
     // Blocks of 8 pairs tested at once (branch-free, so vectorised) for a robot not after its
@@ -601,27 +612,19 @@ impl<const D: usize> Scatter<D> {
 /// # Safety
 /// With `RECORD`, `out` holds arrays of every robot (`id` indexes them) that no other thread
 /// writes at these robots' indices meanwhile.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn step_chunk<const D: usize, P: Path<D> + ?Sized, const RECORD: bool>(
-    field: &Field<D>,
-    path: &P,
-    w: &[Real],
-    id: &[Idx],
-    start: usize,
-    w_star: Real,
-    dt: Real,
+    from: &From<'_, D, P>,
     first: usize,
     xs: &mut [Vector<D>],
     wn: &mut [Real],
     out: Scatter<D>,
 ) -> bool {
+    let From { field, path, w, id, start, w_star, dt } = *from;
     #[cfg(target_arch = "x86_64")]
     if crate::simd::available() {
         // SAFETY: the CPU has AVX2 (checked just above); `out` as the caller guarantees.
-        return unsafe {
-            step_chunk_avx2::<D, P, RECORD>(field, path, w, id, start, w_star, dt, first, xs, wn, out)
-        };
+        return unsafe { step_chunk_avx2::<D, P, RECORD>(from, first, xs, wn, out) };
     }
     let period = field.period();
     let mut finite = true;
@@ -656,20 +659,14 @@ fn walk_at<const D: usize>(w: &[Real], id: &[Idx], start: usize, p: usize, field
 /// The CPU must support AVX2; `out` as for [`step_chunk`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
 unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: bool>(
-    field: &Field<D>,
-    path: &P,
-    w: &[Real],
-    id: &[Idx],
-    start: usize,
-    w_star: Real,
-    dt: Real,
+    from: &From<'_, D, P>,
     first: usize,
     xs: &mut [Vector<D>],
     wn: &mut [Real],
     out: Scatter<D>,
 ) -> bool {
+    let From { field, path, w, id, start, w_star, dt } = *from;
     use crate::neighbors::sums_lanes;
     use crate::simd::{self, from_array, to_array, WIDTH};
     use std::arch::x86_64::*;
