@@ -84,6 +84,8 @@ def test_unknown_scenario_and_bad_flags():
     assert proc.returncode == 2 and "invalid choice" in proc.stderr
     proc = _run("run", "--steps", "0")
     assert proc.returncode == 2 and "steps: must be an integer >= 1" in proc.stderr
+    proc = _run("bench", "step", "--runs", "0")
+    assert proc.returncode == 2 and "--runs: must be >= 1, got 0" in proc.stderr
     proc = _run("show", "/nonexistent/dir")
     assert proc.returncode == 2 and "not a platoon run directory" in proc.stderr
 

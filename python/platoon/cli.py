@@ -116,10 +116,15 @@ def _show(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     import subprocess
 
+    if args.runs < 1:
+        raise ConfigError("--runs", f"must be >= 1, got {args.runs}")
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # idle OpenBLAS threads spin otherwise
     which = ["step", "laser"] if args.which == "all" else [args.which]
     for name in which:
-        code = f"import sys; sys.argv = {['platoon bench', *(['--quick'] if args.quick and name == 'step' else [])]!r}; from platoon.bench.{name} import main; main()"
+        argv = ["platoon bench"]
+        if name == "step":
+            argv += [*(["--quick"] if args.quick else []), "--runs", str(args.runs)]
+        code = f"import sys; sys.argv = {argv!r}; from platoon.bench.{name} import main; main()"
         status = subprocess.run([sys.executable, "-c", code], env=env, check=False).returncode
         if status:
             return status
@@ -158,6 +163,12 @@ def parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="time the core beside NumPy (see BENCHMARKS.md)")
     bench.add_argument("which", nargs="?", default="all", choices=["all", "step", "laser"])
     bench.add_argument("--quick", action="store_true", help="smaller sizes")
+    bench.add_argument(
+        "--runs",
+        type=int,
+        default=1,
+        help="step: repeat the table, then print each cell's best (for a shared, noisy machine)",
+    )
     bench.set_defaults(func=_bench)
     show = sub.add_parser("show", help="print the summary of a saved run")
     show.add_argument("dir", help="a directory written by `platoon run`")

@@ -95,22 +95,43 @@ def main() -> None:
     """Prints the table."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
+    ap.add_argument(
+        "--runs", type=int, default=1, help="repeat the table, then print each cell's best"
+    )
     args = ap.parse_args()
+    if args.runs < 1:
+        ap.error("--runs must be >= 1")
     sizes = [3, 100, 10_000] if args.quick else [3, 100, 10_000, 100_000, 1_000_000]
     print(
         f"platoon {platoon.__version__}, numpy {np.__version__}, {platform.processor() or platform.machine()}"
     )
     print("robot-steps per second; ratios: serial core / NumPy, and 2 threads / serial")
     head = ("path", "N", "core 1 thread", "core 2 threads", "NumPy", "vs NumPy", "2t/1t")
-    print("{:10s} {:>8s} {:>14s} {:>15s} {:>10s} {:>9s} {:>6s}".format(*head))
-    for kind in ("circle", "lissajous"):
-        for n in sizes:
-            # About 4e7 robot-steps per call (0.2-0.5 s): a call's fixed costs (taking the
-            # state into sorted order and back, its one recorded row) amortised as in a run.
-            steps = max(40, min(20_000, 40_000_000 // n))
-            one, two, ref = bench(n, kind, steps, 7 if n < 1_000_000 else 5)
+    runs: dict[tuple[str, int], list[tuple[float, float, float]]] = {}
+    for run in range(args.runs):
+        if args.runs > 1:
+            print(f"run {run + 1} of {args.runs}")
+        print("{:10s} {:>8s} {:>14s} {:>15s} {:>10s} {:>9s} {:>6s}".format(*head))
+        for kind in ("circle", "lissajous"):
+            for n in sizes:
+                # About 4e7 robot-steps per call (0.2-0.5 s): a call's fixed costs (taking the
+                # state into sorted order and back, its one recorded row) amortised as in a run.
+                steps = max(40, min(20_000, 40_000_000 // n))
+                one, two, ref = bench(n, kind, steps, 7 if n < 1_000_000 else 5)
+                runs.setdefault((kind, n), []).append((one, two, ref))
+                print(
+                    f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}"
+                )
+    if args.runs > 1:
+        # A neighbour's load slows a core for seconds at a time on a shared machine: each
+        # number's best over whole runs is the machine's, the ratios of each run show the rest.
+        print(f"best of {args.runs} runs, each number on its own; then the ratios of each run")
+        print("{:10s} {:>8s} {:>14s} {:>15s} {:>10s} {:>9s} {:>6s}  per run".format(*head))
+        for (kind, n), rs in runs.items():
+            one, two, ref = (max(r[i] for r in rs) for i in range(3))
+            each = "; ".join(f"{r[0] / r[2]:.1f} {r[1] / r[0]:.2f}" for r in rs)
             print(
-                f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}"
+                f"{kind:10s} {n:8d} {one:14.3e} {two:15.3e} {ref:10.3e} {one / ref:9.1f} {two / one:6.2f}  {each}"
             )
     sc = platoon.load_scenario("reference-circle-3")
     platoon.simulate(sc)
