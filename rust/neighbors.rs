@@ -443,14 +443,7 @@ pub(crate) fn by_w(wa: Real, wb: Real, a: Idx, b: Idx) -> std::cmp::Ordering {
 /// parallel), and rebuilds the rank table.
 fn full_sort(w: &[Real], order: &mut Vec<Idx>, rank: &mut Vec<Idx>, parallel: bool) {
     let n = w.len();
-    order.clear();
-    order.extend(0..n as Idx);
-    let by_w = |a: &Idx, b: &Idx| by_w(w[*a as usize], w[*b as usize], *a, *b);
-    if parallel {
-        order.par_sort_unstable_by(by_w);
-    } else {
-        order.sort_unstable_by(by_w);
-    }
+    *order = sorted_by_w(n, |i| (w[i], i as Idx), parallel);
     rank.resize(n, 0);
     for (p, &i) in order.iter().enumerate() {
         rank[i as usize] = p as Idx;
@@ -506,15 +499,39 @@ fn repair(
         return Some(0);
     }
     let mut seq = Order { w, order, rank };
-    // Positions whose robot sorts before its predecessor's (circularly on closed paths).
+    let bad = descents(&seq, n, circular, parallel);
+    fix(&mut seq, n, start, circular, bad)
+}
+
+/// The positions of `seq` (of `n` robots) whose robot sorts before its predecessor's
+/// (circularly on closed paths), in one scan of adjacent pairs (parallel with `parallel`).
+pub(crate) fn descents(seq: &(impl Sortable + Sync), n: usize, circular: bool, parallel: bool) -> Vec<usize> {
+    if n < 2 {
+        return Vec::new();
+    }
     let descends = |m: &usize| seq.before(*m, if *m == 0 { n - 1 } else { *m - 1 });
     let first = if circular { 0 } else { 1 };
-    let bad: Vec<usize> = if parallel {
+    if parallel {
         (first..n).into_par_iter().with_min_len(PAR_SCAN).filter(descends).collect()
     } else {
         (first..n).filter(descends).collect()
+    }
+}
+
+/// `0..n` sorted by `key` (w and robot index) in [`by_w`]'s total order, so the same result
+/// serial or in parallel.
+pub(crate) fn sorted_by_w(n: usize, key: impl Fn(usize) -> (Real, Idx) + Sync, parallel: bool) -> Vec<Idx> {
+    let by = |a: &Idx, b: &Idx| {
+        let ((wa, ia), (wb, ib)) = (key(*a as usize), key(*b as usize));
+        by_w(wa, wb, ia, ib)
     };
-    fix(&mut seq, n, start, circular, bad)
+    let mut order: Vec<Idx> = (0..n as Idx).collect();
+    if parallel {
+        order.par_sort_unstable_by(by);
+    } else {
+        order.sort_unstable_by(by);
+    }
+    order
 }
 
 /// Sorts `seq` (of `n` robots, circular from `start` on a closed path) given `bad`, every

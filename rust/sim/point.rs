@@ -553,8 +553,8 @@ where
         }
     }
 
-    /// [`PointSim::advance_with`]'s loop; `sortable`: whether unrecorded steps may go through
-    /// the sorted storage.
+    /// [`PointSim::advance_with`]'s loop; `sortable`: whether the steps go through the sorted
+    /// storage.
     fn steps_with<P: Path<D> + ?Sized, R: Recorder + Send>(
         &mut self,
         path: &P,
@@ -563,52 +563,10 @@ where
         frames: &mut R,
         sortable: bool,
     ) -> CoreResult<()> {
-        if sortable && self.team {
-            return self.steps_team(path, steps, every, frames);
+        if sortable {
+            return self.steps_sorted(path, steps, every, frames);
         }
         for _ in 0..steps {
-            if sortable {
-                self.sort_in();
-                let (s, v) = (&mut self.state, &mut self.vel);
-                let (w_star, t) = (s.target.w_star, self.step as Real * self.dt);
-                let ok = if self.step % every != 0 {
-                    self.sorted.step(&self.field, path, w_star, self.dt, self.parallel, Sink::None)
-                } else if let Some(slots) = frames.slots(s.w.len(), D) {
-                    // The row written straight into the recorder, by every thread.
-                    let ok = self.sorted.step(
-                        &self.field,
-                        path,
-                        w_star,
-                        self.dt,
-                        self.parallel,
-                        Sink::Flat(slots),
-                    );
-                    // SAFETY: the step wrote every robot's values (`Sink`).
-                    unsafe { frames.commit(t, w_star) };
-                    ok
-                } else {
-                    // The state stepped from and its terms, in robot order (`state` holds
-                    // them until `unsort`), for the recorder's `record`.
-                    let sink = Sink::Arrays {
-                        x: &mut s.x,
-                        w: &mut s.w,
-                        repulsion: &mut v.repulsion,
-                        phi: &mut v.phi,
-                    };
-                    let ok = self.sorted.step(&self.field, path, w_star, self.dt, self.parallel, sink);
-                    self.record(frames);
-                    ok
-                };
-                self.state.target.w_star = self.state.target.advanced(self.dt);
-                self.vel_valid = false;
-                self.step += 1;
-                if !ok {
-                    self.unsort();
-                    return Err(self.non_finite());
-                }
-                continue;
-            }
-            self.unsort();
             if !self.vel_valid {
                 let s = &self.state;
                 self.field.velocities_with(path, &s.x, &s.w, s.target.w_star, &mut self.vel, self.parallel);
@@ -638,10 +596,10 @@ where
         Ok(())
     }
 
-    /// [`PointSim::steps_with`]'s loop through the sorted storage on a team of the pool's
-    /// threads ([`SortedPlatoon::steps_team`]): the same steps, rows and bits as its
-    /// one-step-at-a-time loop, without a fork-join per step.
-    fn steps_team<P: Path<D> + ?Sized, R: Recorder + Send>(
+    /// [`PointSim::steps_with`]'s steps through the sorted storage: on a team of the pool's
+    /// threads where this call may ([`SortedPlatoon::steps_team`]), else one step (and one
+    /// fork-join, on several threads) at a time; the same steps, rows and bits.
+    fn steps_sorted<P: Path<D> + ?Sized, R: Recorder + Send>(
         &mut self,
         path: &P,
         steps: u64,
@@ -695,26 +653,25 @@ where
                 None
             } else if let Some(slots) = frames.slots(n, D) {
                 then = Then::Commit(t, w_star);
-                Scatter::new(Sink::Flat(slots), n)
+                Some(Scatter::new(Sink::Flat(slots), n))
             } else {
                 // The state stepped from and its terms, in robot order (`state` holds them
                 // until `unsort`), for the recorder's `record`.
                 then = Then::Record;
-                Scatter::new(
-                    Sink::Arrays {
-                        x: &mut state.x,
-                        w: &mut state.w,
-                        repulsion: &mut vel.repulsion,
-                        phi: &mut vel.phi,
-                    },
-                    n,
-                )
+                let (x, w, repulsion, phi) = (&mut state.x, &mut state.w, &mut vel.repulsion, &mut vel.phi);
+                Some(Scatter::new(Sink::Arrays { x, w, repulsion, phi }, n))
             };
             Some((w_star, out))
         };
         // SAFETY: a row's arrays (the recorder's slots, or the state's and velocities'
         // arrays) hold every robot, and nothing touches them until `between` is next called.
-        unsafe { self.sorted.steps_team(&self.field, path, dt, between) };
+        unsafe {
+            if self.team {
+                self.sorted.steps_team(&self.field, path, dt, between);
+            } else {
+                self.sorted.steps_each(&self.field, path, dt, self.parallel, between);
+            }
+        }
         if failed {
             self.unsort();
             return Err(self.non_finite());

@@ -18,7 +18,7 @@
 use crate::field::{Field, PAR_CHUNK};
 use crate::integrate::euler_update;
 use crate::math::{lanes_of, Real, Vector, LANES};
-use crate::neighbors::{before, by_w, fix, walk, Idx, Sortable, HALO};
+use crate::neighbors::{before, descents, fix, sorted_by_w, walk, Idx, Sortable, HALO};
 use crate::path::Path;
 use crate::sim::point::Slots;
 use rayon::prelude::*;
@@ -71,7 +71,7 @@ impl<const D: usize> SortedPlatoon<D> {
             self.start = 0;
         }
         self.gather(x, w, parallel);
-        let bad = self.descents(circular, parallel);
+        let bad = descents(&self.storage(), n, circular, parallel);
         self.reorder(bad, circular, parallel);
     }
 
@@ -84,16 +84,7 @@ impl<const D: usize> SortedPlatoon<D> {
             return;
         }
         let (w, id) = (&self.w, &self.id);
-        let by = |p: &Idx, q: &Idx| {
-            let (p, q) = (*p as usize, *q as usize);
-            by_w(w[p], w[q], id[p], id[q])
-        };
-        let mut from: Vec<Idx> = (0..n as Idx).collect();
-        if parallel {
-            from.par_sort_unstable_by(by);
-        } else {
-            from.sort_unstable_by(by);
-        }
+        let from = sorted_by_w(n, |p| (w[p], id[p]), parallel);
         self.x = from.iter().map(|&p| self.x[p as usize]).collect();
         self.w = from.iter().map(|&p| self.w[p as usize]).collect();
         self.id = from.iter().map(|&p| self.id[p as usize]).collect();
@@ -152,43 +143,51 @@ impl<const D: usize> SortedPlatoon<D> {
         (&self.id, self.start)
     }
 
-    /// Positions whose robot sorts before its predecessor's (circularly on closed paths).
-    fn descents(&self, circular: bool, parallel: bool) -> Vec<usize> {
-        let (n, w, id) = (self.w.len(), &self.w, &self.id);
-        if n < 2 {
-            return Vec::new();
-        }
-        let descends = |p: &usize| {
-            let q = if *p == 0 { n - 1 } else { *p - 1 };
-            before(w[*p], w[q], id[*p], id[q])
-        };
-        let first = if circular { 0 } else { 1 };
-        if parallel {
-            (first..n).into_par_iter().with_min_len(PAR_CHUNK).filter(descends).collect()
-        } else {
-            (first..n).filter(descends).collect()
+    /// Steps one at a time (on several threads with `parallel`, a fork-join each), with
+    /// `between` as for [`Self::steps_team`].
+    ///
+    /// # Safety
+    /// As for [`Self::steps_team`].
+    pub unsafe fn steps_each<P, F>(
+        &mut self,
+        field: &Field<D>,
+        path: &P,
+        dt: Real,
+        parallel: bool,
+        mut between: F,
+    ) where
+        P: Path<D> + ?Sized,
+        F: FnMut(Option<bool>) -> Option<(Real, Option<Scatter<D>>)>,
+    {
+        let mut next = between(None);
+        while let Some((w_star, out)) = next {
+            // SAFETY: `out`'s arrays hold every robot, untouched meanwhile (the caller's word).
+            let finite = unsafe { self.step(field, path, w_star, dt, parallel, out) };
+            next = between(Some(finite));
         }
     }
 
     /// One Euler step of every robot (`path` is `field.path` as its concrete type), the
     /// sorted order then repaired; returns whether every new value is finite (if not, the
-    /// order is left as it was). The state stepped from and its terms go to `sink` (every
+    /// order is left as it was). The state stepped from and its terms go to `out` (every
     /// robot's).
-    pub fn step<P: Path<D> + ?Sized>(
+    ///
+    /// # Safety
+    /// `out`'s arrays hold every robot, and nothing else accesses them during the step.
+    unsafe fn step<P: Path<D> + ?Sized>(
         &mut self,
         field: &Field<D>,
         path: &P,
         w_star: Real,
         dt: Real,
         parallel: bool,
-        sink: Sink<'_, D>,
+        out: Option<Scatter<D>>,
     ) -> bool {
         let n = self.w.len();
-        let out = Scatter::new(sink, n);
         self.next.resize(n, 0.0);
         let from = From { field, path, w: &self.w, id: &self.id, start: self.start, w_star, dt };
         let chunk = |first: usize, xs: &mut [Vector<D>], wn: &mut [Real]| {
-            // SAFETY: `out` holds arrays of n robots (`Scatter::new`), and each robot is at
+            // SAFETY: `out` holds arrays of n robots (the caller's word), and each robot is at
             // one position only (`id` is a permutation), handled by one chunk only.
             unsafe { pass(&from, first, xs, wn, out) }
         };
@@ -523,8 +522,6 @@ unsafe fn pass<const D: usize, P: Path<D> + ?Sized>(
 /// Where a step writes the row of the state it steps from, in robot order: the state, the
 /// repulsion term Kw D mu and the path error of every robot.
 pub(crate) enum Sink<'a, const D: usize> {
-    /// Nowhere (an unrecorded step).
-    None,
     /// A recorder's slots.
     Flat(Slots),
     /// Arrays of every robot.
@@ -566,21 +563,20 @@ pub(crate) struct Scatter<const D: usize> {
 }
 
 impl<const D: usize> Scatter<D> {
-    /// The sink's arrays of `n` robots (`None` for [`Sink::None`]).
-    pub(crate) fn new(sink: Sink<'_, D>, n: usize) -> Option<Self> {
+    /// The sink's arrays of `n` robots.
+    pub(crate) fn new(sink: Sink<'_, D>, n: usize) -> Self {
         // A nalgebra vector of D reals is laid out as `[Real; D]` (`repr(C)` over a
         // `repr(transparent)` array), so a slice of them is a flat array of reals.
         const { assert!(std::mem::size_of::<Vector<D>>() == D * std::mem::size_of::<Real>()) };
         const { assert!(std::mem::align_of::<Vector<D>>() == std::mem::align_of::<Real>()) };
         let (x, w, repulsion, phi) = match sink {
-            Sink::None => return None,
             Sink::Flat(s) => (s.x, s.w, s.repulsion, s.phi),
             Sink::Arrays { x, w, repulsion, phi } => {
                 assert!(x.len() == n && w.len() == n && repulsion.len() == n && phi.len() == n);
                 (x.as_mut_ptr().cast(), w.as_mut_ptr(), repulsion.as_mut_ptr(), phi.as_mut_ptr().cast())
             }
         };
-        Some(Scatter { x: Shared(x), w: Shared(w), repulsion: Shared(repulsion), phi: Shared(phi) })
+        Scatter { x: Shared(x), w: Shared(w), repulsion: Shared(repulsion), phi: Shared(phi) }
     }
 
     /// No arrays (steps that record nothing never write).
@@ -778,7 +774,7 @@ mod tests {
                         s.x.reverse();
                         s.w.reverse();
                         s.id.reverse();
-                        let bad = s.descents(circular, parallel);
+                        let bad = descents(&s.storage(), n, circular, parallel);
                         s.reorder(bad, circular, parallel);
                     }
                     let mut hood = Neighborhood::default();
