@@ -101,3 +101,9 @@ def test_warnings_are_printed_not_raised(tmp_path):
     proc = _run("run", str(f), "--out", str(tmp_path / "u"), "--no-plots")
     assert proc.returncode == 0
     assert "platoon: warning: Euler is unstable here" in proc.stderr
+
+
+def test_version_flag():
+    proc = _run("--version")
+    assert proc.returncode == 0
+    assert proc.stdout.strip() == f"platoon {platoon.__version__}"

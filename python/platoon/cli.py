@@ -11,6 +11,7 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from . import _core
 from .config import builtin_scenarios, load_scenario
 from .errors import ConfigError, PlatoonError, SimulationError, SimulationInterrupted
 from .metrics import summary
@@ -134,6 +135,7 @@ def _bench(args: argparse.Namespace) -> int:
 def parser() -> argparse.ArgumentParser:
     """The argument parser of the ``platoon`` command."""
     p = argparse.ArgumentParser(prog="platoon", description=__doc__)
+    p.add_argument("--version", action="version", version=f"platoon {_core.__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scenario file or built-in, save arrays, CSVs, figures")
     run.add_argument(
