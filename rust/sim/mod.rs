@@ -8,6 +8,6 @@ mod sorted;
 pub mod summary;
 
 pub use batch::{Batch, Out, RowSink};
-pub use point::{AnyPointSim, Frames, PointSim, PointSimSpec, Recorder, Row};
+pub use point::{AnyPointSim, Discard, Frames, PointSim, PointSimSpec, Recorder, Row};
 pub use robots::{EventKind, Mode, RobotFrames, RobotSim, RobotSimSpec};
 pub use summary::{RunSummary, SummaryRecorder, SummarySpec};

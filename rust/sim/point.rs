@@ -158,6 +158,16 @@ pub trait Recorder {
     }
 }
 
+/// A recorder that keeps nothing: for steps whose rows nobody reads (the robot mode's planner,
+/// whose state is read back after each step).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Discard;
+
+impl Recorder for Discard {
+    #[inline(always)]
+    fn record<const D: usize>(&mut self, _row: &Row<'_, D>) {}
+}
+
 /// One row's per-robot arrays in a recorder's spare capacity, for a step to write in place
 /// (see [`Recorder::slots`]): `x` and `phi` hold `n * dim` values (robot i's at `i * dim..`),
 /// `w` and `repulsion` `n`.

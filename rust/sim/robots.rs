@@ -295,8 +295,9 @@ impl RobotSim {
                             self.poses.iter().map(|p| Vector::<2>::new(p[0], p[1])).collect();
                         self.planner.set_positions(&x);
                     }
-                    let mut sink = super::point::Frames::default();
-                    self.planner.advance(1, u64::MAX, &mut sink)?;
+                    // The planner's rows are read from its state below, not recorded (a
+                    // `Frames` sized for no robots cannot take the sorted storage's rows).
+                    self.planner.advance(1, u64::MAX, &mut super::point::Discard)?;
                     for (i, (g, x)) in self.goals.iter_mut().zip(&self.planner.state().x).enumerate() {
                         *g = [x[0], x[1]];
                         ctrls[i].set_goal(*g);
@@ -332,8 +333,12 @@ impl RobotSim {
             self.event(i, kind);
         }
         // Motion, robot by robot in index order, so a robot that moved first blocks the next.
+        let next: Vec<Pose> = self.poses.iter().zip(&cmds).map(|(p, c)| integrate(*p, *c, dt)).collect();
+        if self.stall {
+            self.world.begin_moves(&next)?;
+        }
         for (i, cmd) in cmds.iter_mut().enumerate() {
-            let next = integrate(self.poses[i], *cmd, dt);
+            let next = next[i];
             if self.stall {
                 let body = self.bodies[i];
                 let hits = |w: &World, p: Pose| {
@@ -350,7 +355,7 @@ impl RobotSim {
             self.poses[i] = next;
             self.odometry[i].update(*cmd, dt, self.step, i);
             if self.stall {
-                self.world.set_robot_poses(&self.poses)?;
+                self.world.move_robot(i, next)?;
             }
         }
         self.world.set_robot_poses(&self.poses)?;
@@ -459,7 +464,7 @@ mod tests {
     use crate::integrate::Integrator;
     use crate::path::PathSpec;
     use crate::repulsion::RepulsionKind;
-    use crate::robot::{FieldFollowParams, TurnThenGoParams};
+    use crate::robot::{FieldFollowParams, SmoothParams, TurnThenGoParams};
     use crate::sim::point::{AnyPointSim, Frames};
     use std::f64::consts::PI;
 
@@ -604,6 +609,67 @@ mod tests {
         sim.advance(1500, 10, 0, &mut f).unwrap();
         for p in sim.poses() {
             assert!(((p[0] * p[0] + p[1] * p[1]).sqrt() - 1.8).abs() < 0.1, "{p:?}");
+        }
+    }
+
+    /// `n` robots on a circle of 2.5 m, their planner's w spread over the circle.
+    fn platoon_of(n: usize, mode: Mode, controller: ControllerSpec) -> RobotSimSpec {
+        let w: Vec<f64> = (0..n).map(|i| -PI + 2.0 * PI * i as f64 / n as f64).collect();
+        let poses: Vec<[f64; 3]> = w.iter().map(|a| [2.5 * a.cos(), 2.5 * a.sin(), *a]).collect();
+        let mut planner = planner(poses.iter().flat_map(|p| [p[0], p[1]]).collect(), w);
+        // Spacing that fits n robots on the circle.
+        let d = 2.0 * PI / n as f64;
+        (planner.d_opt, planner.r, planner.r_top, planner.big_r) = (d, 0.5 * d, 0.2 * d, 1.5 * d);
+        let mut laser = LaserSpec::default();
+        laser.samples = 31;
+        RobotSimSpec {
+            planner,
+            poses,
+            obstacles: vec![],
+            bodies: vec![Body::Box { half_extents: [0.01, 0.01] }],
+            laser: Some(laser),
+            controller,
+            limits: Limits::default(),
+            control_period: 0.1,
+            mode,
+            odometry: OdometryNoise::default(),
+            stall: true,
+            threads: Some(1),
+        }
+    }
+
+    #[test]
+    fn robot_mode_runs_past_the_small_platoon_loop() {
+        // 33 robots and more step the planner through the sorted storage (issue 10: a panic).
+        let modes = [
+            (Mode::GoalBarrier { measured: false }, ControllerSpec::TurnThenGo(TurnThenGoParams::default())),
+            (Mode::GoalBarrier { measured: true }, ControllerSpec::TurnThenGo(TurnThenGoParams::default())),
+            (Mode::GoalBarrier { measured: false }, ControllerSpec::Smooth(SmoothParams::default())),
+            (Mode::Continuous, ControllerSpec::Field(FieldFollowParams::default())),
+        ];
+        for n in [32, 33, 100] {
+            for (mode, controller) in modes.clone() {
+                let spec = platoon_of(n, mode, controller);
+                let mut sim = spec.build().unwrap();
+                let mut f = RobotFrames::default();
+                sim.advance(5, 1, 0, &mut f).unwrap();
+                sim.snapshot(&mut f, false).unwrap();
+                assert_eq!(f.t.len(), 6);
+                assert_eq!(f.pose.len(), 6 * n * 3);
+                assert!(f.w.iter().chain(&f.pose).all(|v| v.is_finite()));
+                if mode != Mode::Continuous {
+                    // The planner stepped once and handed out its new positions as goals.
+                    assert_eq!(sim.planner_steps(), 1, "{n} {mode:?}");
+                    let numeric = spec.planner.build().unwrap();
+                    let AnyPointSim::D2(mut numeric) = numeric else { panic!() };
+                    if mode == (Mode::GoalBarrier { measured: false }) {
+                        numeric.advance(1, u64::MAX, &mut crate::sim::Discard).unwrap();
+                        for (g, x) in sim.goals().iter().zip(&numeric.state().x) {
+                            assert_eq!(g, &[x[0], x[1]]);
+                        }
+                    }
+                }
+            }
         }
     }
 

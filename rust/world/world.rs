@@ -57,6 +57,8 @@ pub struct World {
     poses: Vec<[f64; 3]>,
     robot_prims: Vec<Primitive>,
     robot_bvh: Bvh,
+    /// Whether `robot_bvh` holds swept boxes ([`World::begin_moves`]).
+    moving: bool,
     step: u64,
     /// Unit vectors of the beams relative to the heading, for the last laser geometry seen
     /// (field of view bits, beams): a scan rotates them instead of evaluating 1081 sines.
@@ -92,6 +94,7 @@ impl World {
             poses: Vec::new(),
             robot_prims: Vec::new(),
             robot_bvh: Bvh::new(),
+            moving: false,
             step: 0,
             beam_table: Arc::default(),
         };
@@ -141,6 +144,53 @@ impl World {
         Ok(())
     }
 
+    /// Prepares robots to move one at a time ([`World::move_robot`]) within one step, each
+    /// from its pose to `next[i]` or not at all: the robots' BVH is built once over both
+    /// poses' bounds (a leaf box may be larger than its body: queries test the bodies
+    /// themselves), so a move costs O(1) instead of a rebuild. [`World::set_robot_poses`]
+    /// makes the boxes tight again.
+    pub fn begin_moves(&mut self, next: &[[f64; 3]]) -> CoreResult<()> {
+        if next.len() != self.bodies.len() {
+            return Err(CoreError::invalid(
+                "world.robot_poses",
+                format!("{} poses for {} robots", next.len(), self.bodies.len()),
+            ));
+        }
+        let aabbs: Vec<_> = self
+            .robot_prims
+            .iter()
+            .zip(self.bodies.iter().zip(next))
+            .map(|(now, (body, p))| {
+                let (mut lo, mut hi) = now.bounds();
+                // A non-finite pose is never moved to (it counts as intersecting).
+                if p.iter().all(|v| v.is_finite()) {
+                    let (l, h) = body.at(*p).bounds();
+                    lo = lo.inf(&l);
+                    hi = hi.sup(&h);
+                }
+                outward_aabb(lo, hi)
+            })
+            .collect();
+        self.robot_bvh =
+            if aabbs.is_empty() { Bvh::new() } else { Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs) };
+        self.moving = true;
+        Ok(())
+    }
+
+    /// Moves robot `i` to `pose`, which must be its pose or the one given to
+    /// [`World::begin_moves`] for it since the last [`World::set_robot_poses`].
+    pub fn move_robot(&mut self, i: usize, pose: [f64; 3]) -> CoreResult<()> {
+        if !self.moving || i >= self.bodies.len() || pose.iter().any(|v| !v.is_finite()) {
+            return Err(CoreError::invalid(
+                format!("world.robot_poses[{i}]"),
+                "a move needs begin_moves first, an existing robot and a finite pose",
+            ));
+        }
+        self.poses[i] = pose;
+        self.robot_prims[i] = self.bodies[i].at(pose);
+        Ok(())
+    }
+
     fn place_robots(&mut self, poses: &[[f64; 3]]) -> CoreResult<()> {
         if poses.len() != self.bodies.len() {
             return Err(CoreError::invalid(
@@ -159,6 +209,7 @@ impl World {
         self.robot_prims.clear();
         self.robot_prims.extend(self.bodies.iter().zip(poses).map(|(b, p)| b.at(*p)));
         self.robot_bvh = build_bvh(&self.robot_prims);
+        self.moving = false;
         Ok(())
     }
 
