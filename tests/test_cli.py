@@ -107,3 +107,32 @@ def test_version_flag():
     proc = _run("--version")
     assert proc.returncode == 0
     assert proc.stdout.strip() == f"platoon {platoon.__version__}"
+
+
+def _one_line_error(proc: subprocess.CompletedProcess[str], status: int) -> str:
+    """The single ``platoon: error:`` line of a run refused up front (nothing simulated)."""
+    assert proc.returncode == status, proc.stderr
+    assert proc.stdout == ""
+    (line,) = proc.stderr.splitlines()
+    return line
+
+
+def test_out_is_checked_before_the_run(tmp_path):
+    # 10^6 steps: a run that takes a while, refused before it starts.
+    args = ("run", "reference-circle-3", "--steps", "1000000", "--no-plots")
+    afile = tmp_path / "afile"
+    afile.write_text("not a directory")
+    line = _one_line_error(_run(*args, "--out", str(afile)), 2)
+    assert line == f"platoon: error: --out: {afile} exists and is not a directory"
+    line = _one_line_error(_run(*args, "--out", str(afile / "sub")), 2)
+    assert line.startswith("platoon: error: --out: cannot create ")
+    assert "Not a directory" in line
+    assert afile.read_text() == "not a directory"
+    if sys.platform == "linux":  # /proc takes no new directories, not even from root
+        line = _one_line_error(_run(*args, "--out", "/proc/platoon-out"), 2)
+        assert line.startswith("platoon: error: --out: cannot create /proc/platoon-out")
+    # A new directory (parents too) is made up front and the run goes into it.
+    out = tmp_path / "a" / "b"
+    proc = _run("run", "reference-circle-2", "--steps", "20", "--no-plots", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "trajectory.npz").is_file()

@@ -6,6 +6,7 @@ import argparse
 import math
 import os
 import sys
+import tempfile
 import time
 import warnings
 from collections.abc import Sequence
@@ -55,6 +56,24 @@ def _available_memory() -> int:
         return 1 << 34
 
 
+def _prepare_out(out: Path) -> None:
+    """Makes the output directory (parents too) and checks that it takes files, before the run,
+    so that a bad ``--out`` is one line up front rather than a traceback after the run."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", f"{out} exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError("--out", f"cannot create {out}: {e.strerror or e}") from None
+    try:
+        # A real file, not os.access: root passes access checks on a read-only filesystem.
+        fd, probe = tempfile.mkstemp(prefix=".platoon-", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise ConfigError("--out", f"cannot write into {out}: {e.strerror or e}") from None
+
+
 def _run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.steps is not None:
@@ -67,6 +86,7 @@ def _run(args: argparse.Namespace) -> int:
     streamed = scenario.robot_mode is None and (
         args.stream or est > min(STREAM_BYTES, 0.4 * _available_memory())
     )
+    _prepare_out(out)
     print(
         f"platoon: {scenario.name}: {scenario.n_robots} robots, {scenario.steps} steps of "
         f"{scenario.dt:g} s ({scenario.integrator}); writing {est / 1e6:.1f} MB of arrays to "
