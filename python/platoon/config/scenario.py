@@ -7,12 +7,10 @@ angle field also accepts a ``*_deg`` twin (``d_opt_deg = 30``).
 
 from __future__ import annotations
 
-import difflib
-import json
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import MISSING, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -20,246 +18,31 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from . import _core
-from .errors import ConfigError
+from .. import _core
+from ..errors import ConfigError
+from ._checks import (
+    _array,
+    _choice,
+    _init,
+    _int,
+    _non_negative,
+    _number,
+    _PicklesFields,
+    _positive,
+    _suggest,
+    _table,
+    _take,
+    _vector,
+)
+from .paths import PathSpec, _path_from_dict
+from .robots import RobotMode, parse
+from .toml import dump_toml
 
 Integrator = Literal["euler", "rk4"]
 RepulsionName = Literal["bounded", "paper"]
 
 INTEGRATORS = ("euler", "rk4")
 REPULSIONS = ("bounded", "paper")
-
-
-# --------------------------------------------------------------------------- value checks
-
-
-def _suggest(name: str, allowed: Sequence[str]) -> str:
-    lowered = {a.lower(): a for a in allowed}
-    close = difflib.get_close_matches(name.lower(), list(lowered), n=1, cutoff=0.6)
-    return f"; did you mean '{lowered[close[0]]}'?" if close else ""
-
-
-def _number(field_: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(field_, f"must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(field_, f"must be a finite number, got {v}")
-    return v
-
-
-def _positive(field_: str, value: Any) -> float:
-    v = _number(field_, value)
-    if v <= 0:
-        raise ConfigError(field_, f"must be > 0, got {v}")
-    return v
-
-
-def _non_negative(field_: str, value: Any) -> float:
-    v = _number(field_, value)
-    if v < 0:
-        raise ConfigError(field_, f"must be >= 0, got {v}")
-    return v
-
-
-def _int(field_: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        else:
-            raise ConfigError(field_, f"must be an integer >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise ConfigError(field_, f"must be an integer >= {minimum}, got {value}")
-    return int(value)
-
-
-def _choice(field_: str, value: Any, allowed: Sequence[str]) -> str:
-    if not isinstance(value, str) or value not in allowed:
-        hint = _suggest(value, allowed) if isinstance(value, str) else ""
-        allowed_s = ", ".join(f"'{a}'" for a in allowed)
-        raise ConfigError(field_, f"unknown value {value!r}; allowed: {allowed_s}{hint}")
-    return value
-
-
-def _vector(field_: str, value: Any, length: int | None = None) -> tuple[float, ...]:
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
-        raise ConfigError(field_, f"must be a list of numbers, got {value!r}")
-    out = tuple(_number(f"{field_}[{i}]", v) for i, v in enumerate(value))
-    if length is not None and len(out) != length:
-        raise ConfigError(field_, f"needs {length} numbers, got {len(out)}")
-    return out
-
-
-def _array(field_: str, value: Any, ndim: int) -> np.ndarray:
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(field_, "must be an array of numbers of equal-length rows") from None
-    if a.ndim != ndim:
-        raise ConfigError(field_, f"must be {ndim}-dimensional, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ConfigError(field_, "must contain only finite numbers (found NaN or inf)")
-    a.setflags(write=False)
-    return a
-
-
-class _PicklesFields:
-    """Pickles (and deep-copies) without the values cached on the instance (each
-    ``cached_property``: Rust objects, arrays and memos derived from the fields), which are
-    rebuilt on first use after loading: so scenarios travel to worker processes."""
-
-    def __getstate__(self) -> dict[str, Any]:
-        cls = type(self)
-        return {
-            k: v
-            for k, v in self.__dict__.items()
-            if not isinstance(getattr(cls, k, None), cached_property)
-        }
-
-
-# --------------------------------------------------------------------------- paths
-
-
-@dataclass(frozen=True)
-class PathSpec(_PicklesFields):
-    """Base of the path specs; each subclass is one ``[path] type``."""
-
-    type: ClassVar[str] = ""
-    angles: ClassVar[tuple[str, ...]] = ()
-
-    def to_dict(self) -> dict[str, Any]:
-        """The ``[path]`` table: ``type`` plus every field that is set."""
-        out: dict[str, Any] = {"type": self.type}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if v is None or (isinstance(v, Mapping) and not v):
-                continue
-            out[f.name] = (
-                list(v) if isinstance(v, tuple) else (dict(v) if isinstance(v, Mapping) else v)
-            )
-        return out
-
-    @cached_property
-    def core(self) -> _core.Path:
-        """The built Rust path (validated)."""
-        return _core.Path(self.to_dict())
-
-    @property
-    def dim(self) -> int:
-        """Dimension of the path's space."""
-        return int(self.core.dim)
-
-    @property
-    def period(self) -> float | None:
-        """Period in w of a closed path, None for an open one."""
-        return self.core.period
-
-    def __post_init__(self) -> None:
-        self.core  # noqa: B018  (builds and validates in Rust; errors name the field)
-
-    def eval(self, w: Any) -> tuple[np.ndarray, np.ndarray]:
-        """f(w) and f'(w) at every w, each of shape (len(w), dim)."""
-        return self.core.eval(np.ascontiguousarray(np.atleast_1d(w), dtype=np.float64))
-
-
-@dataclass(frozen=True)
-class Circle(PathSpec):
-    """Circle f = c + radius (cos w, sin w), closed with period 2 pi."""
-
-    radius: float
-    center: tuple[float, float] = (0.0, 0.0)
-    type: ClassVar[str] = "circle"
-
-
-@dataclass(frozen=True)
-class Ellipse(PathSpec):
-    """Ellipse f = c + Rot(rotation) (a cos w, b sin w), closed."""
-
-    a: float
-    b: float
-    center: tuple[float, float] = (0.0, 0.0)
-    rotation: float = 0.0
-    type: ClassVar[str] = "ellipse"
-    angles: ClassVar[tuple[str, ...]] = ("rotation",)
-
-
-@dataclass(frozen=True)
-class Lissajous(PathSpec):
-    """The reference's figure eight f = c + (a cos w, a sin w cos w) / (1 + b sin^2 w), closed."""
-
-    a: float
-    b: float
-    center: tuple[float, float] = (0.0, 0.0)
-    type: ClassVar[str] = "lissajous"
-
-
-@dataclass(frozen=True)
-class LissajousCurve(PathSpec):
-    """Lissajous curve f = c + (A sin(p w + delta), B sin(q w)), integer p and q, closed."""
-
-    A: float
-    B: float
-    p: float
-    q: float
-    delta: float = 0.0
-    center: tuple[float, float] = (0.0, 0.0)
-    type: ClassVar[str] = "lissajous_curve"
-    angles: ClassVar[tuple[str, ...]] = ("delta",)
-
-
-@dataclass(frozen=True)
-class Line(PathSpec):
-    """Straight line f = point + w direction in 2-D or 3-D, open."""
-
-    point: tuple[float, ...]
-    direction: tuple[float, ...]
-    type: ClassVar[str] = "line"
-
-
-@dataclass(frozen=True)
-class Helix(PathSpec):
-    """Helix f = c + (r cos w, r sin w, pitch w / 2 pi) around the z axis, open."""
-
-    radius: float
-    pitch: float
-    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    type: ClassVar[str] = "helix"
-
-
-@dataclass(frozen=True)
-class Lissajous3d(PathSpec):
-    """Lissajous knot f_j = c_j + amplitude_j cos(frequency_j w + phase_j), closed."""
-
-    amplitude: tuple[float, float, float]
-    frequency: tuple[float, float, float]
-    phase: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    type: ClassVar[str] = "lissajous3d"
-
-
-@dataclass(frozen=True)
-class Expression(PathSpec):
-    """A path whose coordinates are expressions in ``w``; derivatives by automatic
-    differentiation unless ``dx``/``dy``/``dz`` give them; closed when ``period`` is set."""
-
-    x: str
-    y: str
-    z: str | None = None
-    dx: str | None = None
-    dy: str | None = None
-    dz: str | None = None
-    period: float | None = None  # type: ignore[assignment]  (closed when set)
-    constants: Mapping[str, float] = field(default_factory=dict)
-    type: ClassVar[str] = "expression"
-
-
-PATH_TYPES: dict[str, type[PathSpec]] = {
-    cls.type: cls
-    for cls in (Circle, Ellipse, Lissajous, LissajousCurve, Line, Helix, Lissajous3d, Expression)
-}
-
-
-# --------------------------------------------------------------------------- scenario parts
 
 
 @dataclass(frozen=True)
@@ -502,7 +285,7 @@ class Scenario(_PicklesFields):
     integrator: Integrator = "euler"
     record_every: int = 1
     description: str = ""
-    robot_mode: Any = None  # platoon.robots.RobotMode: robots, world, laser (robot runs)
+    robot_mode: RobotMode | None = None  # robots, world, laser (robot runs)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -620,120 +403,11 @@ class Scenario(_PicklesFields):
         return _scenario_from_dict(data, base)
 
 
-# --------------------------------------------------------------------------- writing TOML
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)  # JSON escapes are valid TOML basic strings
-    if isinstance(v, Mapping):
-        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    if isinstance(v, (list, tuple)):
-        if v and isinstance(v[0], (list, tuple)):  # a matrix: one row per line
-            return "[\n" + "".join(f"    {_toml_value(row)},\n" for row in v) + "]"
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def _toml_key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
-
-
-def dump_toml(data: Mapping[str, Any]) -> str:
-    """Writes scenario tables as compact TOML: scalars first, then one ``[table]`` each."""
-    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data.items() if not _is_table(v)]
-    for k, v in data.items():
-        if _is_table(v):
-            lines += ["", f"[{_toml_key(k)}]"]
-            lines += [f"{_toml_key(kk)} = {_toml_value(vv)}" for kk, vv in v.items()]
-    return "\n".join(lines) + "\n"
-
-
-def _is_table(v: Any) -> bool:
-    return isinstance(v, Mapping)
-
-
 # --------------------------------------------------------------------------- parsing tables
 
 _TOP = ("name", "description", "steps", "dt", "integrator", "record_every")
 _TABLES = ("path", "control", "spacing", "target", "robots")
 _ROBOT_TABLES = ("robot", "orchestration", "laser", "world")
-
-
-def _table(data: Mapping[str, Any], key: str, required: bool) -> dict[str, Any]:
-    v = data.get(key)
-    if v is None:
-        if required:
-            raise ConfigError(key, f"the [{key}] table is required")
-        return {}
-    if not isinstance(v, Mapping):
-        raise ConfigError(key, f"must be a table, got {v!r}")
-    return dict(v)
-
-
-def _take(
-    table: Mapping[str, Any], prefix: str, allowed: Sequence[str], angles: Sequence[str] = ()
-) -> dict[str, Any]:
-    """Checks keys against ``allowed`` (plus ``*_deg`` twins of ``angles``), converting degrees."""
-    out: dict[str, Any] = {}
-    keys = list(allowed) + [f"{a}_deg" for a in angles]
-    for k, v in table.items():
-        if k not in keys:
-            raise ConfigError(
-                f"{prefix}.{k}" if prefix else k,
-                f"unknown key{_suggest(k, keys)} (allowed: {', '.join(keys)})",
-            )
-        if k.endswith("_deg") and k[:-4] in angles:
-            base = k[:-4]
-            if base in table:
-                raise ConfigError(f"{prefix}.{k}", f"give {base} or {k}, not both")
-            out[base] = math.radians(_number(f"{prefix}.{k}", v))
-        else:
-            out[k] = v
-    return out
-
-
-def _init(cls: type, prefix: str, kwargs: dict[str, Any]) -> Any:
-    try:
-        return cls(**kwargs)
-    except TypeError as e:
-        required = [
-            f.name
-            for f in fields(cls)
-            if f.name not in kwargs and f.default is MISSING and f.default_factory is MISSING
-        ]
-        if required:
-            raise ConfigError(f"{prefix}.{required[0]}", "is required") from None
-        raise ConfigError(prefix, str(e)) from None
-
-
-def _path_from_dict(table: Mapping[str, Any]) -> PathSpec:
-    kind = table.get("type")
-    if kind is None:
-        raise ConfigError("path.type", f"is required; allowed: {', '.join(PATH_TYPES)}")
-    _choice("path.type", kind, list(PATH_TYPES))
-    cls = PATH_TYPES[kind]
-    names = [f.name for f in fields(cls)]
-    kwargs = _take({k: v for k, v in table.items() if k != "type"}, "path", names, cls.angles)
-    for k, v in list(kwargs.items()):
-        if isinstance(v, list):
-            kwargs[k] = _vector(f"path.{k}", v)
-        elif k == "constants":
-            if not isinstance(v, Mapping):
-                raise ConfigError("path.constants", "must be a table of name = number")
-            kwargs[k] = {str(n): _number(f"path.constants.{n}", c) for n, c in v.items()}
-        elif k in ("x", "y", "z", "dx", "dy", "dz"):
-            if not isinstance(v, str):
-                raise ConfigError(f"path.{k}", f"must be an expression string, got {v!r}")
-        else:
-            kwargs[k] = _number(f"path.{k}", v)
-    return _init(cls, "path", kwargs)
 
 
 def _scenario_from_dict(data: Mapping[str, Any], base: Path | None = None) -> Scenario:
@@ -760,8 +434,6 @@ def _scenario_from_dict(data: Mapping[str, Any], base: Path | None = None) -> Sc
     rob = _take(_table(data, "robots", True), "robots", [f.name for f in fields(Robots)])
     robot_mode = None
     if any(t in data for t in _ROBOT_TABLES):
-        from .robots import parse
-
         robot_mode, from_world = parse({t: data[t] for t in _ROBOT_TABLES if t in data}, base)
         if from_world and "x" not in rob and "count" not in rob:
             rob["x"] = from_world["x"]
