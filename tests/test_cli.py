@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -136,3 +138,32 @@ def test_out_is_checked_before_the_run(tmp_path):
     proc = _run("run", "reference-circle-2", "--steps", "20", "--no-plots", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert (out / "trajectory.npz").is_file()
+
+
+def _interrupt_run(tmp_path, *args: str) -> tuple[subprocess.Popen[str], str]:
+    """Starts ``platoon run ARGS``, sends SIGINT half a second after it announces the run and
+    returns the finished process and its stderr."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "platoon.cli", "run", *args, "--out", str(tmp_path / "out")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stderr is not None
+    first = proc.stderr.readline()  # the announcement: the run starts right after it
+    assert first.startswith("platoon: "), first
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    return proc, first + err
+
+
+def test_ctrl_c_in_a_run_of_one_chunk_saves_it(tmp_path):
+    # 399999 steps of 5 robots were one chunk of the core (about 3 s on an expression path),
+    # run without an interrupt handler: Ctrl-C gave a KeyboardInterrupt traceback, saved nothing.
+    proc, err = _interrupt_run(tmp_path, "expression-rose", "--steps", "399999", "--no-plots")
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted after" in err
+    traj = platoon.load_trajectory(tmp_path / "out")
+    assert not traj.complete and 2 <= len(traj) < 400000
+    assert np.all(np.isfinite(traj.x)) and np.all(np.diff(traj.t) > 0)

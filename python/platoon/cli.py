@@ -32,7 +32,8 @@ STREAM_BYTES = 1 << 30
 CSV_ROBOT_ROWS = 5_000_000
 
 
-def _write_outputs(traj: Trajectory, out: Path, plots: bool, streamed: bool) -> list[Path]:
+def _write_arrays(traj: Trajectory, out: Path, streamed: bool) -> list[Path]:
+    """Saves the run's arrays (unless streamed: they are on disk) and the per-robot CSVs."""
     if streamed:
         written = [out / "frames", out / "scenario.toml"]
     else:
@@ -42,10 +43,6 @@ def _write_outputs(traj: Trajectory, out: Path, plots: bool, streamed: bool) -> 
         written += traj.to_csv(out)
     else:
         print(f"platoon: skipped the per-robot CSVs ({traj.n_robots} robots)", file=sys.stderr)
-    if plots:
-        from .plot import save_figures
-
-        written += save_figures(traj, out)
     return written
 
 
@@ -93,26 +90,36 @@ def _run(args: argparse.Namespace) -> int:
         f"{out}" + (" as it goes (streamed)" if streamed else ""),
         file=sys.stderr,
     )
-    start = time.perf_counter()
-    try:
-        from .simulate import simulate
+    from .simulate import deferred_interrupt, simulate
 
-        traj = simulate(
-            scenario,
-            progress=args.progress,
-            threads=args.threads,
-            stream_to=out if streamed else None,
-        )
-    except SimulationInterrupted as stop:
-        _write_outputs(stop.trajectory, out, plots=False, streamed=streamed)
+    start = time.perf_counter()
+    # Ctrl-C during a run too small for simulate's own handler, or while the arrays are
+    # written, only sets this flag: what was computed is saved, then the status is 130.
+    with deferred_interrupt() as stop:
+        try:
+            traj = simulate(
+                scenario,
+                progress=args.progress,
+                threads=args.threads,
+                stream_to=out if streamed else None,
+            )
+        except SimulationInterrupted as e:
+            traj, interrupted = e.trajectory, True
+        else:
+            interrupted = stop.requested
+        elapsed = time.perf_counter() - start
+        written = _write_arrays(traj, out, streamed)
+    if interrupted or stop.requested:
         print(
-            f"platoon: interrupted after {len(stop.trajectory) - 1} recorded steps; "
+            f"platoon: interrupted after {len(traj) - 1} recorded steps; "
             f"saved to {out} (load with platoon.load_trajectory)",
             file=sys.stderr,
         )
         return 130
-    elapsed = time.perf_counter() - start
-    written = _write_outputs(traj, out, plots=not args.no_plots, streamed=streamed)
+    if not args.no_plots:
+        from .plot import save_figures
+
+        written += save_figures(traj, out)
     print(summary(traj))
     print(f"simulated in {elapsed:.3f} s; wrote {len(written)} files to {out}:")
     for p in written:
@@ -213,6 +220,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PlatoonError as e:
         print(f"platoon: error: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        # Outside a run (loading, figures): nothing computed is lost.
+        print("platoon: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ import json
 import math
 import signal
 import threading
+import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,9 +22,14 @@ from .config import Scenario
 from .errors import ConfigError, PlatoonWarning, SimulationInterrupted
 from .trajectory import ARRAYS, FRAMES, Trajectory
 
-#: Robot-steps per chunk: small enough that Ctrl-C and the progress bar respond within a
-#: fraction of a second, large enough that the per-call overhead vanishes.
+#: Most robot-steps per chunk: large enough that the per-call overhead vanishes.
 CHUNK_ROBOT_STEPS = 2_000_000
+#: Seconds a chunk aims at, so that Ctrl-C and the progress bar respond quickly: chunks are
+#: sized from the time the previous one took (a step's cost varies 30-fold between paths).
+CHUNK_SECONDS = 0.2
+#: Runs of at most this many robot-steps (milliseconds) are one call into the core, without an
+#: interrupt handler; longer ones go in chunks with one, so Ctrl-C keeps what was computed.
+FAST_ROBOT_STEPS = 100_000
 #: Runs with at least this many robot-steps show a progress bar unless told otherwise.
 PROGRESS_ROBOT_STEPS = 5_000_000
 
@@ -200,26 +206,37 @@ def simulate(
         if stream_to is not None
         else _MemorySink()
     )
-    if total <= chunk and not show:
-        # One chunk (a fraction of a second): no interrupt handler, no bar, one call. Ctrl-C
-        # then interrupts as usual, once the chunk is done.
+    if total <= chunk and n * total <= FAST_ROBOT_STEPS and not show:
+        # A tiny run (milliseconds): one call, no interrupt handler (two signal.signal calls
+        # would add a tenth to a 3-robot run), no bar.
         sink.append(sim.advance(total, every, snapshot=True))
         return sink.trajectory(scenario, sim, complete=True)
     bar = progress_bar(show, total, scenario.name)
     with deferred_interrupt() as stop:
         try:
             done = 0
+            todo = min(chunk, max(1, FAST_ROBOT_STEPS // max(n, 1)))
             while done < total and not stop.requested:
-                todo = min(chunk, total - done)
+                todo = min(todo, total - done)
+                start = time.perf_counter()
                 sink.append(sim.advance(todo, every))
+                took = time.perf_counter() - start
                 done += todo
                 bar.update(todo)
+                todo = _next_chunk(todo, took, chunk)
         finally:
             bar.close()
         sink.append(sim.snapshot())
         if stop.requested:
-            raise SimulationInterrupted(sink.trajectory(scenario, sim, complete=False))
+            raise SimulationInterrupted(sink.trajectory(scenario, sim, complete=done == total))
     return sink.trajectory(scenario, sim, complete=True)
+
+
+def _next_chunk(steps: int, took: float, most: int) -> int:
+    """Steps for the next chunk: about CHUNK_SECONDS at the pace of the last one (which took
+    ``took`` s for ``steps``), growing at most fourfold, between 1 and ``most``."""
+    aim = steps * 4 if took <= 0 else int(steps * CHUNK_SECONDS / took)
+    return max(1, min(most, aim, steps * 4))
 
 
 class _NoBar:
@@ -286,11 +303,15 @@ def _simulate_robots(
     with deferred_interrupt() as stop:
         try:
             done = 0
+            todo = min(chunk, max(1, FAST_ROBOT_STEPS // (scenario.n_robots * samples)))
             while done < total and not stop.requested:
-                todo = min(chunk, total - done)
+                todo = min(todo, total - done)
+                start = time.perf_counter()
                 parts.append(sim.advance(todo, every, mode.record_scan_every))
+                took = time.perf_counter() - start
                 done += todo
                 bar.update(todo)
+                todo = _next_chunk(todo, took, chunk)
         finally:
             bar.close()
         parts.append(sim.snapshot(mode.record_scan_every > 0))
