@@ -11,6 +11,9 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 from PIL import Image
 
 from platoon.errors import ConfigError, PlatoonWarning
@@ -23,6 +26,7 @@ from platoon.stage import (
     StageSize,
     load_world,
 )
+from platoon.stage.bitmap import _merge_runs
 
 DATA = Path(__file__).resolve().parent / "data" / "stage"
 TFG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "tfg"
@@ -216,6 +220,39 @@ def test_bitmap_rules(tmp_path: Path) -> None:
     q = write(tmp_path, 'model( bitmap "g.png" pose [ 0 0 0 30 ] )\n', "r.world")
     with pytest.raises(ConfigError, match="rotated"):
         load_world(q).floorplans[0].rectangles()
+
+
+def check_boxes(grid: np.ndarray, boxes: np.ndarray) -> None:
+    """Pixel boxes (row0, row1, col0, col1) cover each occupied pixel once and nothing else, and
+    are the row-run merge: every row of a box is a maximal run, not continued by the next row."""
+    h, w = grid.shape
+    assert boxes.dtype == np.int64 and boxes.shape == (len(boxes), 4)
+    count = np.zeros(grid.shape, dtype=np.int64)
+    for r0, r1, c0, c1 in boxes.tolist():
+        assert 0 <= r0 < r1 <= h and 0 <= c0 < c1 <= w
+        count[r0:r1, c0:c1] += 1
+        for r in range(r0, r1):  # a maximal run in each of its rows
+            assert (c0 == 0 or not grid[r, c0 - 1]) and (c1 == w or not grid[r, c1])
+        if r1 < h and grid[r1, c0:c1].all():  # the same run below would have extended the box
+            assert (c0 > 0 and grid[r1, c0 - 1]) or (c1 < w and grid[r1, c1])
+    np.testing.assert_array_equal(count, grid.astype(np.int64))  # union exact, no overlaps
+    assert boxes[:, [0, 2]].tolist() == sorted(boxes[:, [0, 2]].tolist())
+
+
+@settings(max_examples=300, deadline=None)
+@given(hnp.arrays(bool, hnp.array_shapes(min_dims=2, max_dims=2, min_side=0, max_side=24)))
+def test_merged_boxes_cover_exactly_the_occupied_pixels(grid: np.ndarray) -> None:
+    check_boxes(grid, _merge_runs(grid))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(1, 80), st.integers(1, 80), st.floats(0.0, 1.0), st.integers(0, 2**32 - 1))
+def test_merged_boxes_of_noise_and_blocks(h: int, w: int, density: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    noise = rng.random((h, w)) < density
+    blocks = np.kron(rng.random((h // 8 + 1, w // 8 + 1)) < density, np.ones((8, 8), bool))
+    for grid in (noise, blocks[:h, :w], noise ^ blocks[:h, :w]):
+        check_boxes(grid, _merge_runs(grid))
 
 
 # --------------------------------------------------------------------------- macros, includes

@@ -18,31 +18,35 @@ def _bbox(grid: np.ndarray) -> tuple[int, int, int, int] | None:
 
 
 def _merge_runs(grid: np.ndarray) -> np.ndarray:
-    """Pixel boxes (row0, row1, col0, col1), ends exclusive: row runs, then equal runs stacked."""
+    """Pixel boxes (row0, row1, col0, col1), ends exclusive, in order of (row0, col0).
+
+    Maximal runs of occupied pixels per row; a run with the same columns as one in the row above
+    extends that run's box. Vectorised: the runs come from one diff over the flattened grid, and
+    one stable sort by columns brings the runs of equal columns together in row order, so that
+    consecutive rows are one box: O(P + R log R) for P pixels and R runs.
+    """
     h, w = grid.shape
-    padded = np.zeros((h, w + 2), dtype=np.int8)
-    padded[:, 1:-1] = grid
-    d = np.diff(padded, axis=1)
-    sr, sc = np.nonzero(d == 1)
-    _, ec = np.nonzero(d == -1)
-    boxes: list[tuple[int, int, int, int]] = []
-    open_: dict[tuple[int, int], int] = {}
-    last = -2
-    i, n = 0, len(sr)
-    while i < n:
-        r = int(sr[i])
-        j = i
-        while j < n and sr[j] == r:
-            j += 1
-        runs = {(int(a), int(b)) for a, b in zip(sc[i:j], ec[i:j], strict=True)}
-        for run in [k for k in open_ if r != last + 1 or k not in runs]:
-            boxes.append((open_.pop(run), last + 1, *run))
-        for run in runs:
-            open_.setdefault(run, r)
-        last, i = r, j
-    boxes.extend((start, last + 1, *run) for run, start in open_.items())
-    boxes.sort()
-    return np.array(boxes, dtype=np.int64).reshape(-1, 4)
+    b = int(w).bit_length()  # rows padded to 2**b > w pixels: a free pixel ends every row
+    padded = np.zeros((h, 1 << b), dtype=np.int8)
+    padded[:, :w] = grid
+    d = np.diff(padded.ravel(), prepend=np.int8(0))
+    starts = np.flatnonzero(d == 1)  # row-major order
+    ends = np.flatnonzero(d == -1)
+    mask = (1 << b) - 1
+    row, c0, c1 = starts >> b, starts & mask, ends & mask
+    o = np.argsort((c0 << b) | c1, kind="stable")  # equal columns together, rows ascending
+    rs, c0s, c1s = row[o], c0[o], c1[o]
+    new = np.ones(len(o), dtype=bool)
+    new[1:] = (c0s[1:] != c0s[:-1]) | (c1s[1:] != c1s[:-1]) | (rs[1:] != rs[:-1] + 1)
+    first = np.flatnonzero(new)
+    last = np.empty_like(first)  # each box's last run
+    last[:-1] = first[1:] - 1
+    last[-1:] = len(o) - 1
+    head = np.zeros(len(o), dtype=bool)
+    head[o[first]] = True  # each box's first run, back in row-major order
+    row1 = np.zeros(len(o), dtype=np.int64)
+    row1[o[first]] = rs[last] + 1
+    return np.stack([row[head], row1[head], c0[head], c1[head]], axis=1).astype(np.int64, copy=False)
 
 
 def _read_bitmap(path: Path, where: str) -> np.ndarray:
@@ -54,15 +58,15 @@ def _read_bitmap(path: Path, where: str) -> np.ndarray:
             im.load()
             mode = im.mode
             if mode in ("L", "LA", "La", "RGB", "RGBA", "RGBa", "RGBX"):
-                first = np.asarray(im.getchannel(0), dtype=np.int64)
+                first = np.asarray(im.getchannel(0))
             elif mode == "I" or mode.startswith("I;16"):
                 first = np.clip(np.asarray(im, dtype=np.int64), 0, 65535) >> 8  # strip 16 bits
             elif mode == "F":
                 first = np.clip(np.asarray(im, dtype=np.float64), 0, 255).astype(np.int64)
             elif mode in ("1", "P", "PA"):
-                first = np.asarray(im.convert("RGBA").getchannel(0), dtype=np.int64)
+                first = np.asarray(im.convert("RGBA").getchannel(0))
             else:
-                first = np.asarray(im.convert("RGB").getchannel(0), dtype=np.int64)
+                first = np.asarray(im.convert("RGB").getchannel(0))
     except Exception as e:  # any decoder failure is bad input, not a crash
         raise ConfigError(where, f"bitmap {str(path)!r} is not a readable image: {e}") from e
     grid = first <= 127
