@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -167,3 +170,61 @@ def test_ctrl_c_in_a_run_of_one_chunk_saves_it(tmp_path):
     traj = platoon.load_trajectory(tmp_path / "out")
     assert not traj.complete and 2 <= len(traj) < 400000
     assert np.all(np.isfinite(traj.x)) and np.all(np.diff(traj.t) > 0)
+
+
+def test_out_without_room_is_refused_up_front(tmp_path):
+    # Robots x rows chosen to need twice the free space of tmp_path's disk: streamed, it ran
+    # to the end (sparse files) or died of SIGBUS; now it is refused before it starts.
+    n = 100_000
+    row_bytes = (n * 6 + 2) * 8
+    steps = 2 * shutil.disk_usage(tmp_path).free // row_bytes + 1
+    d = 2 * math.pi / n
+    f = tmp_path / "big.toml"
+    f.write_text(
+        f'name = "big"\nsteps = {steps}\ndt = 0.01\nintegrator = "rk4"\n'
+        f'[path]\ntype = "circle"\nradius = 2.0\n[control]\nk = 1.0\nspeed = 0.5\nD = {d!r}\n'
+        f"[spacing]\nd_opt = {0.9 * d!r}\nr = {0.5 * d!r}\nr_top = {0.1 * d!r}\n"
+        f'[robots]\ncount = {n}\nlayout = "on_path"\n'
+    )
+    out = tmp_path / "out"
+    line = _one_line_error(_run("run", str(f), "--out", str(out), "--no-plots"), 2)
+    assert line.startswith(f"platoon: error: --out: not enough room in {out}: the run writes ")
+    assert " bytes (" in line and "MB) are free" in line
+    assert list(out.iterdir()) == []
+
+
+def test_a_small_disk_is_refused_up_front(small_disk):
+    # 11 robots x 20001 rows: 10.9 MB of arrays on a 2 MiB filesystem. Streamed, the run died
+    # of SIGBUS (status -7) with no message; kept in memory, it ended in an OSError traceback.
+    out = small_disk / "run"
+    for extra in (["--stream"], []):
+        proc = _run("run", "circle-11", "--steps", "20000", "--out", str(out), *extra)
+        line = _one_line_error(proc, 2)
+        assert f"--out: not enough room in {out}: the run writes " in line
+        assert "2097152 bytes (2.1 MB) are free" in line
+        assert list(out.iterdir()) == []
+
+
+def test_a_write_that_fails_is_one_line_after_the_run(tmp_path):
+    # A file size limit (RLIMIT_FSIZE: writes past it fail with EFBIG) stands in for a disk
+    # that fills during the run: the room check passes, the npz cannot be written.
+    out = tmp_path / "out"
+    limit = 1 << 20
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "platoon.cli", "run", "circle-11", "--steps", "20000"]
+        + ["--no-plots", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=small_files,
+    )
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.splitlines()[-1] == (
+        f"platoon: run failed: cannot write {out}/trajectory.npz: [Errno 27] File too large"
+    )
+    assert sorted(p.name for p in out.iterdir()) == []  # no half-written trajectory.npz.part

@@ -181,3 +181,108 @@ def test_streamed_chunks_are_written_as_they_come(tmp_path, monkeypatch):
     traj = platoon.simulate(sc, stream_to=tmp_path)
     assert seen == [*range(50, 501, 50), 501]
     np.testing.assert_array_equal(traj.x, platoon.simulate(sc).x)
+
+
+def test_streamed_files_are_allocated_up_front(tmp_path, monkeypatch):
+    # A sparse file gets its blocks only when the memory map is written, and on a full disk
+    # that write is a SIGBUS; the files' blocks are reserved before the first row.
+    simmod = importlib.import_module("platoon.simulate")
+    monkeypatch.setattr(simmod, "CHUNK_ROBOT_STEPS", 11 * 50)
+    seen = []
+    real = simmod._StreamSink.append
+
+    def spy(self, rows):
+        if not seen:
+            for f in (self.dir / "frames").glob("*.npy"):
+                seen.append((f.name, f.stat().st_blocks * 512, f.stat().st_size))
+        real(self, rows)
+
+    monkeypatch.setattr(simmod._StreamSink, "append", spy)
+    platoon.simulate(platoon.load_scenario("circle-11").with_(steps=5000), stream_to=tmp_path)
+    assert len(seen) == 6
+    for name, allocated, size in seen:
+        assert allocated >= size, f"{name}: {allocated} of {size} bytes allocated"
+
+
+_FILL_THE_DISK_MID_RUN = """
+import importlib, sys
+import platoon
+simmod = importlib.import_module("platoon.simulate")
+simmod.CHUNK_ROBOT_STEPS = 11 * 50  # chunks of 50 steps
+real, chunks = simmod._StreamSink.append, []
+
+def append_then_fill(self, rows):
+    real(self, rows)
+    chunks.append(len(rows["t"]))
+    if len(chunks) == 1:  # another program takes the rest of the disk
+        with open(sys.argv[2], "wb", buffering=0) as hog:
+            try:
+                while True:
+                    hog.write(bytes(1 << 16))
+            except OSError:
+                pass
+
+simmod._StreamSink.append = append_then_fill
+try:
+    platoon.simulate(platoon.load_scenario("circle-11").with_(steps=2000), stream_to=sys.argv[1])
+except platoon.SimulationError as e:
+    print(e)
+    sys.exit(3)
+"""
+
+
+def test_a_disk_that_fills_mid_run_leaves_a_loadable_run(small_disk):
+    out, hog = small_disk / "run", small_disk / "hog"
+    proc = subprocess.run(
+        [sys.executable, "-c", _FILL_THE_DISK_MID_RUN, str(out), str(hog)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    # It was a SIGBUS (status -7) with no word: the second chunk wrote into a sparse map.
+    assert proc.returncode == 3, (proc.returncode, proc.stderr)
+    assert proc.stdout.strip() == (
+        f"cannot write {out}/frames/meta.json: [Errno 28] No space left on device; 50 rows are "
+        f"on disk in {out} (platoon.load_trajectory reads them)"
+    )
+    traj = platoon.load_trajectory(out)
+    assert len(traj) == 50 and not traj.complete
+    whole = platoon.simulate(platoon.load_scenario("circle-11").with_(steps=50))
+    np.testing.assert_array_equal(traj.x[:50], whole.x[:50])
+    assert not list(out.rglob("*.part"))
+
+
+_SAVE_UNDER_A_FILE_SIZE_LIMIT = """
+import resource, sys
+import platoon
+sc = platoon.load_scenario("circle-11").with_(steps=5000)
+traj = platoon.simulate(sc)  # x alone is 880 kB
+resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 18, 1 << 18))  # writes past 256 kB: EFBIG
+for what, write in [
+    ("save", lambda: traj.save(sys.argv[1])),
+    ("csv", lambda: traj.to_csv(sys.argv[1])),
+    ("stream", lambda: platoon.simulate(sc, stream_to=sys.argv[1] + "/s")),
+]:
+    try:
+        write()
+    except platoon.SimulationError as e:
+        print(f"{what}: {e}")
+"""
+
+
+def test_write_failures_name_the_file_and_leave_no_half_file(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-c", _SAVE_UNDER_A_FILE_SIZE_LIMIT, str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    why = "[Errno 27] File too large"
+    assert proc.stdout.splitlines() == [
+        f"save: cannot write {tmp_path}/trajectory.npz: {why}",
+        f"csv: cannot write {tmp_path}/robot0.csv: {why}",
+        f"stream: cannot write {tmp_path}/s/frames/x.npy: {why}",
+    ]
+    assert not list(tmp_path.rglob("*.part"))
+    assert not (tmp_path / "trajectory.npz").exists() and not (tmp_path / "robot0.csv").exists()

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import _core
-from .config import builtin_scenarios, load_scenario
+from .config import Scenario, builtin_scenarios, load_scenario
 from .errors import ConfigError, PlatoonError, SimulationError, SimulationInterrupted
 from .metrics import summary
 from .trajectory import Trajectory, load_trajectory
@@ -53,9 +53,10 @@ def _available_memory() -> int:
         return 1 << 34
 
 
-def _prepare_out(out: Path) -> None:
-    """Makes the output directory (parents too) and checks that it takes files, before the run,
-    so that a bad ``--out`` is one line up front rather than a traceback after the run."""
+def _prepare_out(out: Path, needed: int, reclaimed: int) -> None:
+    """Makes the output directory (parents too) and checks that it takes files and has room for
+    ``needed`` bytes (``reclaimed``: what the files it replaces hold), before the run, so that
+    a bad ``--out`` is one line up front rather than a traceback after the run."""
     if out.exists() and not out.is_dir():
         raise ConfigError("--out", f"{out} exists and is not a directory")
     try:
@@ -69,6 +70,31 @@ def _prepare_out(out: Path) -> None:
         os.unlink(probe)
     except OSError as e:
         raise ConfigError("--out", f"cannot write into {out}: {e.strerror or e}") from None
+    from .simulate import check_room
+
+    check_room(out, needed, "--out", reclaimed)
+
+
+def _sizes(scenario: Scenario, plots: bool) -> tuple[int, int, int]:
+    """Bytes a run writes: its arrays, its per-robot CSVs (0 when skipped), everything (with
+    the figures and a margin)."""
+    rows = math.ceil(scenario.steps / scenario.record_every) + 1
+    n, d = scenario.n_robots, scenario.dim
+    arrays = rows * (n * (2 * d + 2) + 2) * 8
+    mode = scenario.robot_mode
+    if mode is not None:
+        arrays += rows * n * 7 * 8  # pose, goal, cmd
+        every = getattr(mode, "record_scan_every", 0)
+        laser = getattr(mode, "laser", None)
+        if every and laser is not None:
+            arrays += math.ceil(rows / every) * (n * laser.samples * 4 + 8)
+    # %.6g with a sign, a point, an exponent and the delimiter: at most 14 characters.
+    csv = rows * n * (2 * d + 2) * 14 if rows * n <= CSV_ROBOT_ROWS else 0
+    return arrays, csv, arrays + csv + (FIGURE_BYTES if plots else 0) + (1 << 16)
+
+
+#: Room kept for the figures (six PNGs of a few hundred kB at most).
+FIGURE_BYTES = 4 << 20
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -78,16 +104,23 @@ def _run(args: argparse.Namespace) -> int:
     if args.integrator is not None:
         scenario = scenario.with_(integrator=args.integrator)
     out = Path(args.out) if args.out else Path("platoon-out") / scenario.name
-    rows = math.ceil(scenario.steps / scenario.record_every) + 1
-    est = rows * (scenario.n_robots * (2 * scenario.dim + 2) + 2) * 8
+    est, csv, needed = _sizes(scenario, plots=not args.no_plots)
     streamed = scenario.robot_mode is None and (
         args.stream or est > min(STREAM_BYTES, 0.4 * _available_memory())
     )
-    _prepare_out(out)
+    # A streamed run truncates the frames of a run there before; their blocks come back.
+    reclaimed = (
+        sum(f.stat().st_blocks * 512 for f in (out / "frames").glob("*.npy"))
+        if streamed and (out / "frames").is_dir()
+        else 0
+    )
+    _prepare_out(out, needed, reclaimed)
     print(
         f"platoon: {scenario.name}: {scenario.n_robots} robots, {scenario.steps} steps of "
-        f"{scenario.dt:g} s ({scenario.integrator}); writing {est / 1e6:.1f} MB of arrays to "
-        f"{out}" + (" as it goes (streamed)" if streamed else ""),
+        f"{scenario.dt:g} s ({scenario.integrator}); writing {est / 1e6:.1f} MB of arrays"
+        + (f" and {csv / 1e6:.1f} MB of CSVs" if csv else "")
+        + f" to {out}"
+        + (" as it goes (streamed)" if streamed else ""),
         file=sys.stderr,
     )
     from .simulate import deferred_interrupt, simulate

@@ -6,6 +6,8 @@ import contextlib
 import functools
 import json
 import math
+import os
+import shutil
 import signal
 import threading
 import time
@@ -19,8 +21,8 @@ from tqdm.auto import tqdm
 
 from . import _core
 from .config import Scenario
-from .errors import ConfigError, PlatoonWarning, SimulationInterrupted
-from .trajectory import ARRAYS, FRAMES, Trajectory
+from .errors import ConfigError, PlatoonWarning, SimulationError, SimulationInterrupted
+from .trajectory import ARRAYS, FRAMES, Trajectory, atomic_write, write_error
 
 #: Most robot-steps per chunk: large enough that the per-call overhead vanishes.
 CHUNK_ROBOT_STEPS = 2_000_000
@@ -378,22 +380,24 @@ class _StreamSink(_Sink):
             "t": (rows,), "x": (rows, n, d), "w": (rows, n), "w_star": (rows,),
             "repulsion": (rows, n), "path_error": (rows, n, d),
         }  # fmt: skip
+        frames = directory / FRAMES
+        files = {a: frames / f"{a}.npy" for a in shapes}
         try:
-            frames = directory / FRAMES
             frames.mkdir(parents=True, exist_ok=True)
-            (directory / "trajectory.npz").unlink(missing_ok=True)
-            (directory / "scenario.toml").write_text(
-                scenario.to_toml(resolved=True), encoding="utf-8"
-            )
-            self.files = {
-                a: np.lib.format.open_memmap(
-                    frames / f"{a}.npy", mode="w+", dtype=np.float64, shape=sh
-                )
-                for a, sh in shapes.items()
-            }
         except OSError as e:
-            raise ConfigError(str(directory), f"cannot write the streamed run: {e}") from None
-        self.rows = 0
+            raise ConfigError("stream_to", f"cannot create {frames}: {e.strerror or e}") from None
+        # The files about to be replaced give their room back first.
+        reclaimed = sum(_allocated(f) for f in files.values())
+        needed = sum(_npy_bytes(sh) for sh in shapes.values()) + STREAM_SLACK_BYTES
+        check_room(directory, needed, "stream_to", reclaimed)
+        try:
+            (directory / "trajectory.npz").unlink(missing_ok=True)
+            with atomic_write(directory / "scenario.toml") as fh:
+                fh.write(scenario.to_toml(resolved=True).encode("utf-8"))
+            self.files = {a: _preallocated_npy(files[a], sh) for a, sh in shapes.items()}
+        except OSError as e:
+            raise write_error(getattr(e, "filename", None) or directory, e) from e
+        self.rows = self.recorded = 0
         self.meta = {
             "rows": rows,
             "rows_written": 0,
@@ -402,16 +406,29 @@ class _StreamSink(_Sink):
         }
         self._write_meta()
 
+    def _on_disk(self) -> str:
+        """What a failed write leaves: the rows meta.json counts, all of them loadable."""
+        done = self.recorded
+        return f"; {done} rows are on disk in {self.dir} (platoon.load_trajectory reads them)"
+
     def _write_meta(self) -> None:
-        tmp = self.dir / FRAMES / "meta.json.part"
-        tmp.write_text(json.dumps(self.meta), encoding="utf-8")
-        tmp.replace(self.dir / FRAMES / "meta.json")
+        # meta.json is replaced whole, so it always counts rows that are on disk.
+        try:
+            with atomic_write(self.dir / FRAMES / "meta.json") as fh:
+                fh.write(json.dumps(self.meta).encode("utf-8"))
+        except SimulationError as e:
+            note = self._on_disk() if self.recorded else ""
+            raise SimulationError(f"{e}{note}") from e.__cause__
+        self.recorded = self.meta["rows_written"]
 
     def append(self, rows: dict[str, np.ndarray]) -> None:
         k = len(rows["t"])
-        for a, f in self.files.items():
-            f[self.rows : self.rows + k] = rows[a]
-            f.flush()
+        try:
+            for a, f in self.files.items():
+                f[self.rows : self.rows + k] = rows[a]
+                f.flush()
+        except OSError as e:
+            raise write_error(self.dir / FRAMES, e, self._on_disk() if self.recorded else "") from e
         self.rows += k
         self.meta["rows_written"] = self.rows
         self._write_meta()
@@ -425,3 +442,55 @@ class _StreamSink(_Sink):
         from .trajectory import load_trajectory
 
         return load_trajectory(self.dir)
+
+
+#: Room for meta.json, scenario.toml and the filesystem's own blocks beside the arrays.
+STREAM_SLACK_BYTES = 1 << 16
+
+
+def _npy_bytes(shape: tuple[int, ...]) -> int:
+    """Size of a float64 ``.npy`` file of ``shape`` (header included)."""
+    return 128 + 8 * math.prod(shape) if math.prod(shape) else 128
+
+
+def _allocated(path: Path) -> int:
+    """Bytes of disk a file holds (0 if there is none)."""
+    try:
+        return path.stat().st_blocks * 512
+    except (OSError, AttributeError):
+        return 0
+
+
+def check_room(directory: Path, needed: int, field: str, reclaimed: int = 0) -> None:
+    """Raises ConfigError(``field``) when the filesystem of ``directory`` has less than
+    ``needed`` bytes free (counting ``reclaimed``, the files a run replaces)."""
+    free = shutil.disk_usage(directory).free
+    if needed > free + reclaimed:
+        have = free + reclaimed
+        raise ConfigError(
+            field,
+            f"not enough room in {directory}: the run writes {needed} bytes "
+            f"({needed / 1e6:.1f} MB), {have} bytes ({have / 1e6:.1f} MB) are free",
+        )
+
+
+def _preallocated_npy(path: Path, shape: tuple[int, ...]) -> np.memmap:
+    """A float64 ``.npy`` file of ``shape``, its blocks allocated on disk, memory-mapped.
+
+    A sparse file (what ``open_memmap`` makes) gets its blocks when the map is written; on a
+    full disk that write is a SIGBUS that kills the process without a word, so the blocks are
+    reserved here, where a full disk is an OSError.
+    """
+    with path.open("wb") as fh:
+        header = {"descr": "<f8", "fortran_order": False, "shape": shape}
+        np.lib.format.write_array_header_1_0(fh, header)
+        size = fh.tell() + 8 * math.prod(shape)
+        fh.flush()
+        try:
+            os.posix_fallocate(fh.fileno(), 0, size)
+        except AttributeError:  # no posix_fallocate (macOS): a sparse file, as before
+            fh.truncate(size)
+        except OSError as e:
+            e.filename = str(path)
+            raise
+    return np.lib.format.open_memmap(path, mode="r+")

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
 from .config import Scenario
-from .errors import ConfigError
+from .errors import ConfigError, SimulationError
 
 ARRAYS = ("t", "x", "w", "w_star", "repulsion", "path_error")
 #: The extra arrays of robot runs.
@@ -95,44 +98,74 @@ class Trajectory:
 
     def save(self, directory: str | Path) -> Path:
         """Writes ``trajectory.npz`` (the arrays, same names) and ``scenario.toml`` (resolved:
-        C and R written out) into ``directory``; returns the directory."""
-        d = Path(directory)
-        d.mkdir(parents=True, exist_ok=True)
+        C and R written out) into ``directory``; returns the directory. A failed write (a full
+        disk) raises :class:`platoon.SimulationError` naming the file and leaves no half file."""
+        d = _directory(directory)
         arrays = {name: getattr(self, name) for name in ARRAYS}
         for name in ROBOT_ARRAYS:
             if getattr(self, name) is not None:
                 arrays[name] = getattr(self, name)
         if self.events is not None:
             arrays |= {f"event_{k}": v for k, v in self.events.items() if k != "names"}
-        tmp = d / "trajectory.npz.part"
-        with tmp.open("wb") as fh:
+        with atomic_write(d / "trajectory.npz") as fh:
             np.savez(
                 fh,
                 **arrays,
                 coordination_gain=np.float64(self.coordination_gain),
                 complete=np.bool_(self.complete),
             )
-        tmp.replace(d / "trajectory.npz")
-        (d / "scenario.toml").write_text(self.scenario.to_toml(resolved=True), encoding="utf-8")
+        with atomic_write(d / "scenario.toml") as fh:
+            fh.write(self.scenario.to_toml(resolved=True).encode("utf-8"))
         return d
 
     def to_csv(self, directory: str | Path) -> list[Path]:
         """One CSV per robot in the reference's log format: no header, one row per state,
         columns x, y[, z], w, w*, phi_1, phi_2[, phi_3], six significant digits."""
-        d = Path(directory)
-        d.mkdir(parents=True, exist_ok=True)
+        d = _directory(directory)
         out = []
         for i in range(self.n_robots):
             cols = np.column_stack(
                 [self.x[:, i, :], self.w[:, i], self.w_star, self.path_error[:, i, :]]
             )
             p = d / f"robot{i}.csv"
-            np.savetxt(p, cols, fmt="%.6g", delimiter=",")
+            with atomic_write(p) as fh:
+                np.savetxt(fh, cols, fmt="%.6g", delimiter=",")
             out.append(p)
         return out
 
 
 _ROBOT_FIELDS_UNSET = dict.fromkeys((*ROBOT_ARRAYS, "events"))
+
+
+def _directory(directory: str | Path) -> Path:
+    d = Path(directory)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise write_error(d, e) from e
+    return d
+
+
+def write_error(path: str | Path, e: OSError, note: str = "") -> SimulationError:
+    """The error for a file that could not be written (a full disk, a file size limit): the
+    path and the system's reason, ``[Errno 28] No space left on device``."""
+    why = f"[Errno {e.errno}] {e.strerror}" if e.errno is not None else str(e)
+    return SimulationError(f"cannot write {path}: {why}{note}")
+
+
+@contextlib.contextmanager
+def atomic_write(path: Path) -> Iterator[BinaryIO]:
+    """A binary file handle whose content replaces ``path`` only once it is fully written, so
+    that a failed write (raised as :func:`write_error`) leaves no half file behind."""
+    tmp = path.with_name(path.name + ".part")
+    try:
+        with tmp.open("wb") as fh:
+            yield fh
+        tmp.replace(path)
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise write_error(path, e) from e
 
 
 def load_trajectory(directory: str | Path, *, mmap: bool = True) -> Trajectory:
