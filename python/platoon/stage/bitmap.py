@@ -46,7 +46,8 @@ def _merge_runs(grid: np.ndarray) -> np.ndarray:
     head[o[first]] = True  # each box's first run, back in row-major order
     row1 = np.zeros(len(o), dtype=np.int64)
     row1[o[first]] = rs[last] + 1
-    return np.stack([row[head], row1[head], c0[head], c1[head]], axis=1).astype(np.int64, copy=False)
+    boxes = np.stack([row[head], row1[head], c0[head], c1[head]], axis=1)
+    return boxes.astype(np.int64, copy=False)
 
 
 def _read_bitmap(path: Path, where: str) -> np.ndarray:
