@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import random
 import warnings
@@ -296,6 +297,97 @@ def test_inheritance_and_include() -> None:
     extra = r3.lasers[1]  # the instance adds a second ranger
     assert extra.name == "r3.ranger:1"
     assert extra.mount == pytest.approx(StagePose(0, 0, 0.25 + 0.01, math.pi / 4))
+
+
+# --------------------------------------------------------------------------- provenance
+
+
+def test_where_names_each_value_in_the_tfg_world(tfg: Path) -> None:
+    f = str(tfg / "simulationWorld.world")
+    w = load_world(f)
+    assert w.where == {"resolution": f"{f}:13:12", "interval_sim": f"{f}:15:14"}
+    assert w.window is not None
+    assert (w.window.where["size"], w.window.where["scale"]) == (f"{f}:4:8", f"{f}:5:9")
+    r1 = w.robots[0]
+    # the instance's own values, then those of the erratic macro (a '[' or a '"' for strings)
+    assert (r1.where["pose"], r1.where["name"], r1.where["color"]) == (
+        f"{f}:95:15",
+        f"{f}:95:34",
+        f"{f}:95:49",
+    )
+    assert (r1.where["size"], r1.where["drive"]) == (f"{f}:73:8", f"{f}:77:9")
+    (la,) = r1.lasers
+    # the sensor's values inside the topurg macro (a line with tabs: one column each)
+    assert (la.where["range"], la.where["fov"], la.where["samples"]) == (
+        f"{f}:60:11",
+        f"{f}:61:9",
+        f"{f}:62:12",
+    )
+    assert la.where["sensor.fov"] == la.where["fov"] and "sensor.pose" not in la.where
+    # the ranger's own: pose where erratic makes its topurg, size in topurg's define
+    assert (la.where["pose"], la.where["size"]) == (f"{f}:78:15", f"{f}:67:8")
+    assert "origin" not in la.where  # not written: Stage's default
+
+
+def test_where_follows_includes_and_macros() -> None:
+    world, inc = str(DATA / "inherit.world"), str(DATA / "robots.inc")
+    w = load_world(world)
+    assert w.where["resolution"] == f"{world}:4:12" and w.where["speedup"] == f"{world}:7:9"
+    r1, r2, r3 = w.robots
+    # r1 is a fastbot (robots.inc), which extends bot (robots.inc): the winning value's file
+    assert (r1.where["name"], r1.where["pose"]) == (f"{world}:9:15", f"{world}:9:25")
+    assert r1.where["size"] == f"{inc}:22:8"  # fastbot's size overrides bot's
+    assert r1.where["origin"] == f"{inc}:12:10"  # from bot
+    assert r1.where["wheelbase"] == f"{inc}:23:13"
+    assert r2.where["size"] == f"{inc}:11:8" and r2.where["drive"] == f"{world}:10:33"
+    assert "name" not in r2.where
+    for r in w.robots:
+        la = r.lasers[0]  # bot's short_laser, its sensor in short_laser's define
+        assert (la.where["range"], la.where["fov"], la.where["samples"]) == (
+            f"{inc}:4:17",
+            f"{inc}:4:35",
+            f"{inc}:4:49",
+        )
+        assert la.where["pose"] == f"{inc}:15:21" and la.where["size"] == f"{inc}:6:8"
+    assert r3.lasers[1].where["pose"] == f"{world}:15:21"  # the instance's own ranger
+
+
+def test_where_of_floorplans_blocks_and_legacy_lasers(tmp_path: Path) -> None:
+    cave = str(DATA / "cave.world")
+    (fp,) = load_world(cave).floorplans
+    assert (fp.where["bitmap"], fp.where["size"], fp.where["boundary"]) == (
+        f"{cave}:22:10",
+        f"{cave}:20:8",
+        f"{cave}:8:12",
+    )
+    p = write(
+        tmp_path,
+        'model( name "box"\n'
+        "  block( points 3 point[0] [ 0 0 ] point[1] [ 1 0 ] point[2] [ 0 1 ] z [ 0 1 ] )\n)\n"
+        "position( laser( fov 90 range_max 4 samples 3 ) )\n",
+    )
+    w = load_quiet(p)
+    (b,) = w.obstacles[0].blocks
+    assert (b.where["points"], b.where["point[2]"], b.where["z"]) == (
+        f"{p}:2:17",
+        f"{p}:2:62",
+        f"{p}:2:72",
+    )
+    (la,) = w.robots[0].lasers  # a Stage 2/3 laser is its own sensor
+    assert (la.where["fov"], la.where["range_max"], la.where["samples"]) == (
+        f"{p}:4:22",
+        f"{p}:4:35",
+        f"{p}:4:45",
+    )
+
+
+def test_where_is_neither_compared_nor_printed(tmp_path: Path) -> None:
+    p = write(tmp_path, "resolution 0.1\nposition( pose [ 1 2 0 0 ] ranger( sensor( fov 90 ) ) )\n")
+    w = load_world(p)
+    (r,) = w.robots
+    assert r.where["pose"] == f"{p}:2:16" and r.lasers[0].where["fov"] == f"{p}:2:48"
+    for obj in (w, r, r.lasers[0]):
+        assert dataclasses.replace(obj, where={}) == obj and "where=" not in repr(obj)
 
 
 def test_include_paths(tmp_path: Path) -> None:

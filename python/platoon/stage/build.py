@@ -110,6 +110,24 @@ _POINT_RE = re.compile(r"point\[(\d+)\]\Z")
 _DRIVES = ("diff", "omni", "car")
 
 
+def _locs(props: dict[str, _Prop]) -> dict[str, str]:
+    """Each property's name -> FILE:LINE:COL of its value (the ``where`` of the public types)."""
+    return {name: p.value_loc for name, p in props.items()}
+
+
+def _laser_locs(s: _Node, ranger: _Node) -> dict[str, str]:
+    # Keyed like StageLaser's fields: the ranger's pose, origin, ... and the sensor's fov,
+    # samples, range, noise by name; a sensor( ... )'s own properties also as "sensor.NAME"
+    # (its pose and size are sensor_pose and sensor_size).
+    if s is ranger:  # the ranger is its own sensor (Stage 2/3 laser, lenient mode)
+        return _locs(ranger.props)
+    where = {k: v for k, v in _locs(ranger.props).items() if k in _MODEL_PROPS}
+    own = _locs(s.props)
+    where.update((k, v) for k, v in own.items() if k not in _MODEL_PROPS)
+    where.update((f"sensor.{k}", v) for k, v in own.items())
+    return where
+
+
 class _Builder:
     def __init__(self, source: Path, strict: bool, warn: _Warnings) -> None:
         self.source = source
@@ -324,6 +342,7 @@ class _Builder:
                     raw_points=tuple(pts),
                     raw_z=zr,
                     source=b.tok.loc,
+                    where=_locs(b.props),
                 )
             )
         return out
@@ -398,6 +417,7 @@ class _Builder:
             "obstacle_return": self.int_(node.props, "obstacle_return", 1) != 0,
             "ranger_return": self._ranger_return(node),
             "source": node.tok.loc,
+            "where": _locs(node.props),
         }
 
     def _static(self, node: _Node, name: str, pose: StagePose, size: StageSize) -> None:
@@ -587,6 +607,7 @@ class _Builder:
             range_max=rmax,
             noise=noise,  # type: ignore[arg-type]
             source=where,
+            where=_laser_locs(s, ranger),
         )
 
     def _window(self, node: _Node) -> None:
@@ -599,6 +620,7 @@ class _Builder:
             center=(cx, cy),
             rotate=(pitch, yaw),
             scale=self.num(p, "scale", 1.0),
+            where=_locs(p),
         )
 
 
@@ -621,6 +643,7 @@ def load_world(path: str | os.PathLike[str], *, strict: bool = False) -> StageWo
     globals_, nodes = _Expander(strict, warn, names).run(items)
     builder = _Builder(source, strict, warn)
     settings = builder.read_globals(globals_)
+    settings["where"] = _locs(globals_)
     for node in nodes:
         builder.walk(node, None, None, _ZERO_POSE, 0.0, False)
     messages = warn.sorted(lexer.files)

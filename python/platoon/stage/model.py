@@ -65,6 +65,8 @@ class StageBlock:
     raw_points: tuple[tuple[float, float], ...]  # as written (times unit_length)
     raw_z: tuple[float, float]
     source: str  # FILE:LINE:COL of the block entity
+    # property name -> FILE:LINE:COL of its value (see the package doc); not compared
+    where: dict[str, str] = field(default_factory=dict, compare=False, repr=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -85,6 +87,8 @@ class StageLaser:
     range_max: float
     noise: tuple[float, float, float]  # const variance, proportional, angular (rad)
     source: str
+    # property name -> FILE:LINE:COL of its value (see the package doc); not compared
+    where: dict[str, str] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def angle_min(self) -> float:
@@ -117,6 +121,8 @@ class StageModel:
     ranger_return: float  # < 0: invisible to rangers
     blocks: list[StageBlock]  # empty: the body is the ``size`` box
     source: str  # FILE:LINE:COL of the instance
+    # property name -> FILE:LINE:COL of its value (see the package doc); not compared
+    where: dict[str, str] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def body_pose(self) -> StagePose:
@@ -240,6 +246,8 @@ class StageWindow:
     center: tuple[float, float]  # metres
     rotate: tuple[float, float]  # pitch, yaw in radians
     scale: float  # pixels per metre
+    # property name -> FILE:LINE:COL of its value (see the package doc); not compared
+    where: dict[str, str] = field(default_factory=dict, compare=False, repr=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -264,3 +272,5 @@ class StageWorld:
     floorplans: list[StageFloorplan]
     includes: list[Path]  # every file read, the world first
     warnings: list[str]  # the PlatoonWarning messages, also emitted
+    # property name -> FILE:LINE:COL of its value (see the package doc); not compared
+    where: dict[str, str] = field(default_factory=dict, compare=False, repr=False)

@@ -18,6 +18,11 @@ class _Prop:
     def name(self) -> str:
         return self.tok.text
 
+    @property
+    def value_loc(self) -> str:
+        """FILE:LINE:COL of the value: its '[' for a tuple, else its one token."""
+        return (self.bracket or self.values[0]).loc
+
 
 @dataclass(slots=True)
 class _Ent:
