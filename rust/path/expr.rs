@@ -430,8 +430,9 @@ fn fold_binary(op: BinOp, a: f64, b: f64) -> f64 {
 }
 
 fn check_constants(constants: &[(String, f64)]) -> Result<(), ExprError> {
-    for (i, (name, value)) in constants.iter().enumerate() {
-        if !is_identifier(name) {
+    for (i, (full, value)) in constants.iter().enumerate() {
+        let name = &shown(full);
+        if !is_identifier(full) {
             return Err(ExprError::new(
                 0,
                 format!(
@@ -440,22 +441,22 @@ fn check_constants(constants: &[(String, f64)]) -> Result<(), ExprError> {
                 ),
             ));
         }
-        if name == "w" {
+        if full == "w" {
             return Err(ExprError::new(0, "invalid constant name 'w': 'w' is the path variable"));
         }
-        if BUILTIN_NAMES.contains(&name.as_str()) {
+        if BUILTIN_NAMES.contains(&full.as_str()) {
             return Err(ExprError::new(
                 0,
                 format!("invalid constant name '{name}': '{name}' is a built-in constant"),
             ));
         }
-        if lookup_function(name).is_some() {
+        if lookup_function(full).is_some() {
             return Err(ExprError::new(0, format!("invalid constant name '{name}': '{name}' is a function")));
         }
         if !value.is_finite() {
             return Err(ExprError::new(0, format!("constant '{name}' must be a finite number, got {value}")));
         }
-        if constants[..i].iter().any(|(n, _)| n == name) {
+        if constants[..i].iter().any(|(n, _)| n == full) {
             return Err(ExprError::new(0, format!("constant '{name}' is defined more than once")));
         }
     }
@@ -487,14 +488,32 @@ fn edit_distance(a: &str, b: &str) -> usize {
     prev[b.len()]
 }
 
+/// Names longer than this are not typos of anything: no suggestion is looked for (the edit
+/// distance costs the product of the lengths), and messages show them cut (see [`shown`]).
+const NAME_SHOWN: usize = 40;
+
+/// `name` as a message shows it: whole when short, else its start and its length.
+fn shown(name: &str) -> String {
+    let count = name.chars().count();
+    if count <= NAME_SHOWN {
+        name.to_string()
+    } else {
+        format!("{}... ({count} characters)", name.chars().take(NAME_SHOWN - 8).collect::<String>())
+    }
+}
+
 /// The closest candidate to `name`, if it is close enough to be a plausible typo.
 fn closest<'a>(name: &str, candidates: impl Iterator<Item = &'a str>) -> Option<&'a str> {
-    let limit = match name.chars().count() {
+    let count = name.chars().count();
+    let limit = match count {
         0..=1 => 0,
         2..=4 => 1,
-        _ => 2,
+        5..=NAME_SHOWN => 2,
+        _ => return None,
     };
     candidates
+        // Lengths further apart than the limit cannot be within it.
+        .filter(|c| c.chars().count().abs_diff(count) <= limit)
         .map(|c| (edit_distance(name, c), c))
         .filter(|&(d, _)| (1..=limit).contains(&d))
         .min_by_key(|&(d, _)| d)
@@ -872,10 +891,11 @@ impl<'a> Parser<'a> {
     fn call(&mut self, name: &str, pos: usize) -> Result<(), ExprError> {
         let Some(func) = lookup_function(name) else {
             let msg = if BUILTIN_NAMES.contains(&name) || self.constants.iter().any(|(n, _)| n == name) {
-                format!("'{name}' is not a function (use '*' to multiply)")
+                format!("'{}' is not a function (use '*' to multiply)", shown(name))
             } else {
                 let mut msg = format!(
-                    "unknown function '{name}'; available functions: {}",
+                    "unknown function '{}'; available functions: {}",
+                    shown(name),
                     FUNCTIONS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
                 );
                 if let Some(s) = closest(name, FUNCTIONS.iter().map(|(n, _)| *n)) {
@@ -928,7 +948,8 @@ impl<'a> Parser<'a> {
         }
         let allowed: Vec<&str> =
             BUILTIN_NAMES.iter().copied().chain(self.constants.iter().map(|(n, _)| n.as_str())).collect();
-        let mut msg = format!("unknown name '{name}'; allowed names are {}", allowed.join(", "));
+        let listed: Vec<String> = allowed.iter().map(|n| shown(n)).collect();
+        let mut msg = format!("unknown name '{}'; allowed names are {}", shown(name), listed.join(", "));
         if let Some(s) = closest(name, allowed.iter().copied()) {
             msg.push_str(&format!("; did you mean '{s}'?"));
         } else if let Some(s) = closest(name, FUNCTIONS.iter().map(|(n, _)| *n)) {
@@ -941,6 +962,24 @@ impl<'a> Parser<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn long_unknown_names_are_rejected_fast_with_a_short_message() {
+        // 40,000-character names: the edit distance between two of them would cost 1.6e9 steps.
+        let long = "a".repeat(40_000);
+        let constants = vec![(long.clone(), 1.0)];
+        let start = std::time::Instant::now();
+        let e = Expr::parse(&format!("{long}b * w"), &constants).unwrap_err();
+        assert!(start.elapsed().as_secs_f64() < 5.0);
+        assert!(e.message.len() < 400, "{}", e.message.len());
+        assert!(e.message.contains("(40001 characters)"), "{}", e.message);
+        assert!(e.message.contains("(40000 characters)"), "{}", e.message);
+        let e = Expr::parse("w", &[(format!("{long}!"), 1.0)]).unwrap_err();
+        assert!(e.message.len() < 400 && e.message.contains("40001 characters"), "{}", e.message);
+        // Short typos still get their suggestion.
+        let e = Expr::parse("alpah * w", &[("alpha".into(), 1.0)]).unwrap_err();
+        assert!(e.message.contains("did you mean 'alpha'?"), "{}", e.message);
+    }
     use std::f64::consts::{PI, TAU};
 
     fn consts(list: &[(&str, f64)]) -> Vec<(String, f64)> {
