@@ -32,6 +32,26 @@ pub enum CoreError {
         /// Likely causes.
         hint: String,
     },
+    /// The state stayed finite but left any sensible scale (an unstable step growing without
+    /// bound); the run stops as for a non-finite state.
+    #[error(
+        "{prefix}state diverged by step {step}: robot {robot} is {error:.3e} m from the path, more \
+         than {limit:.3e} m (10^6 times the start's scale): the step is unstable (reduce dt or \
+         the gains k, or use integrator = 'rk4')",
+        prefix = rollout.map_or(String::new(), |k| format!("rollout {k}: "))
+    )]
+    Diverged {
+        /// The rollout of a batch, if any.
+        rollout: Option<usize>,
+        /// The step reached.
+        step: u64,
+        /// The robot farthest from the path.
+        robot: usize,
+        /// Its distance from the path, m.
+        error: f64,
+        /// The limit, m.
+        limit: f64,
+    },
 }
 
 /// Result alias for the core.
@@ -70,5 +90,95 @@ pub fn non_negative(field: &str, v: f64) -> CoreResult<f64> {
         Ok(v)
     } else {
         Err(CoreError::invalid(field, format!("must be >= 0, got {v}")))
+    }
+}
+
+/// Physical memory of this machine in bytes, if known (Linux: `MemTotal` in /proc/meminfo).
+pub fn physical_memory() -> Option<u64> {
+    static MEM: std::sync::OnceLock<Option<u64>> = std::sync::OnceLock::new();
+    *MEM.get_or_init(|| {
+        let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+        let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
+        let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        kib.checked_mul(1024)
+    })
+}
+
+/// `bytes` for a person: `13.2 TB`, `512 B`.
+pub fn human_bytes(bytes: u128) -> String {
+    const UNITS: [&str; 7] = ["B", "kB", "MB", "GB", "TB", "PB", "EB"];
+    let mut v = bytes as f64;
+    let mut u = 0;
+    while v >= 1000.0 && u + 1 < UNITS.len() {
+        v /= 1000.0;
+        u += 1;
+    }
+    if u == 0 {
+        format!("{bytes} B")
+    } else {
+        format!("{v:.3} {}", UNITS[u])
+    }
+}
+
+/// Checks that `count` values of `size` bytes each (what `what` needs, sized by the input
+/// `field`) can be held in this machine's memory, before anything is allocated.
+pub fn check_size(field: &str, what: &str, count: u128, size: usize) -> CoreResult<usize> {
+    let bytes = count.saturating_mul(size as u128);
+    let memory = physical_memory();
+    let fits_address =
+        usize::try_from(count).is_ok() && usize::try_from(bytes).is_ok_and(|b| b <= isize::MAX as usize);
+    if !fits_address || memory.is_some_and(|m| bytes > m as u128) {
+        let has = memory
+            .map_or_else(|| "unknown memory".into(), |m| format!("{} of memory", human_bytes(m as u128)));
+        return Err(CoreError::invalid(
+            field,
+            format!("{what} would need {} ({bytes} bytes); this machine has {has}", human_bytes(bytes)),
+        ));
+    }
+    Ok(count as usize)
+}
+
+/// Reserves room for `additional` more values in `v`, checked by [`check_size`] and then
+/// fallibly ([`Vec::try_reserve_exact`]): a size that comes from input is an error, never an
+/// abort.
+pub fn try_reserve<T>(v: &mut Vec<T>, additional: u128, field: &str, what: &str) -> CoreResult<()> {
+    let total = additional.saturating_add(v.len() as u128);
+    check_size(field, what, total, std::mem::size_of::<T>().max(1))?;
+    v.try_reserve_exact(additional as usize).map_err(|_| {
+        let bytes = additional.saturating_mul(std::mem::size_of::<T>() as u128);
+        CoreError::invalid(
+            field,
+            format!("{what}: could not allocate {} ({bytes} bytes)", human_bytes(bytes)),
+        )
+    })
+}
+
+/// A vector of `count` copies of `value`, checked as [`try_reserve`] does.
+pub fn try_filled<T: Clone>(count: u128, value: T, field: &str, what: &str) -> CoreResult<Vec<T>> {
+    let mut v = Vec::new();
+    try_reserve(&mut v, count, field, what)?;
+    v.resize(count as usize, value);
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_past_memory_are_errors_naming_the_field_and_the_bytes() {
+        let err = try_filled(1u128 << 60, 0f32, "laser.samples", "the scans of 3 robots").unwrap_err();
+        let CoreError::Invalid { field, message } = err else { panic!() };
+        assert_eq!(field, "laser.samples");
+        assert!(message.contains("4611686018427387904 bytes"), "{message}");
+        assert!(message.contains("this machine has"), "{message}");
+        // Past the address space: no overflow, no panic.
+        assert!(check_size("steps", "rows", u128::MAX, 8).is_err());
+        assert!(check_size("steps", "rows", 1 << 70, 1).is_err());
+        let v = try_filled(10, 1.5f64, "x", "y").unwrap();
+        assert_eq!(v, vec![1.5; 10]);
+        assert_eq!(human_bytes(512), "512 B");
+        assert_eq!(human_bytes(13_194_139_533_312), "13.194 TB");
+        assert!(physical_memory().is_some_and(|m| m > 1 << 20));
     }
 }

@@ -11,6 +11,7 @@ pub mod integrate;
 pub mod math;
 pub mod neighbors;
 pub mod path;
+pub mod pool;
 pub mod repulsion;
 pub mod robot;
 pub mod sim;

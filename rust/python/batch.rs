@@ -1,6 +1,7 @@
 //! `platoon._core.Batch`: rollouts advanced together, writing into numpy arrays in place.
 
 use super::convert::shaped;
+use super::guarded;
 use super::simulation::PySimulation;
 use crate::sim::{Batch, Out, SummarySpec};
 use crate::CoreError;
@@ -147,7 +148,7 @@ impl PyBatch {
             };
         }
         let batch = &mut self.batch;
-        py.detach(|| batch.advance(steps, record_every, row, finish, outs))?;
+        py.detach(|| guarded(|| batch.advance(steps, record_every, row, finish, outs)))?;
         Ok(rows)
     }
 

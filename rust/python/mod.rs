@@ -23,9 +23,69 @@ impl From<CoreError> for PyErr {
                 let msg = msg.strip_prefix(&format!("{field}: ")).unwrap_or(&msg).to_string();
                 ConfigError::new_err((field.clone(), msg))
             }
-            CoreError::NonFinite { .. } => SimulationError::new_err(err.to_string()),
+            CoreError::NonFinite { .. } | CoreError::Diverged { .. } => {
+                SimulationError::new_err(err.to_string())
+            }
         }
     }
+}
+
+/// Where and why the last panic in this process happened (set by the hook [`guarded`] installs).
+static LAST_PANIC: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+
+/// Runs `f`, turning a panic inside it (a broken internal invariant: a bug) into a
+/// `platoon.SimulationError` that says so, instead of a `PanicException`, which is a
+/// `BaseException` that `except Exception` does not catch. The panic is not printed: its
+/// message and place go into the error.
+pub(crate) fn guarded<T, E: Into<PyErr>>(f: impl FnOnce() -> Result<T, E>) -> PyResult<T> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        std::panic::set_hook(Box::new(|info| {
+            let mut last = LAST_PANIC.lock().unwrap_or_else(|e| e.into_inner());
+            *last = Some(info.to_string());
+        }));
+    });
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(result) => result.map_err(Into::into),
+        Err(payload) => {
+            let last = LAST_PANIC.lock().unwrap_or_else(|e| e.into_inner()).take();
+            let what = last.unwrap_or_else(|| {
+                payload
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| payload.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "a panic".into())
+            });
+            Err(SimulationError::new_err(format!(
+                "internal error (this is a bug in platoon; please report it with the scenario): {what}"
+            )))
+        }
+    }
+}
+
+/// Panics inside the core, for the tests that prove no panic crosses the binding.
+#[pyfunction]
+#[pyo3(name = "_panic_for_test")]
+fn panic_for_test(message: &str) -> PyResult<()> {
+    guarded(|| -> PyResult<()> { panic!("{message}") })
+}
+
+/// Panics on a worker thread of a parallel run (see [`panic_for_test`]).
+#[pyfunction]
+#[pyo3(name = "_panic_in_pool_for_test")]
+fn panic_in_pool_for_test(py: Python<'_>, message: &str) -> PyResult<()> {
+    use rayon::prelude::*;
+    py.detach(|| {
+        guarded(|| {
+            crate::pool::Pool::new(Some(2))?.install(|| {
+                (0..64).into_par_iter().for_each(|i| {
+                    if i == 63 {
+                        panic!("{message}")
+                    }
+                })
+            })
+        })
+    })
 }
 
 /// The compiled core of platoon.
@@ -43,6 +103,8 @@ pub mod _core {
     use super::simulation::PySimulation;
     #[pymodule_export]
     use super::world::PyWorld;
+    #[pymodule_export]
+    use super::{panic_for_test, panic_in_pool_for_test};
 
     use pyo3::prelude::*;
 

@@ -1,6 +1,7 @@
 //! `platoon._core.Path`: a built path, evaluated on arrays of w.
 
 use super::convert::{array_vec, Fields};
+use super::guarded;
 use crate::path::{AnyPath, PathSpec};
 use crate::CoreError;
 use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArrayDyn};
@@ -117,7 +118,12 @@ impl PyPath {
         let (w, _) = array_vec("w", &w, &[None])?;
         let (n, d) = (w.len(), self.path.dim());
         let (mut pos, mut tan) = (vec![0.0; n * d], vec![0.0; n * d]);
-        py.detach(|| self.path.eval_many(&w, &mut pos, &mut tan));
+        py.detach(|| {
+            guarded(|| {
+                self.path.eval_many(&w, &mut pos, &mut tan);
+                Ok::<_, PyErr>(())
+            })
+        })?;
         Ok((pos.into_pyarray(py).reshape([n, d])?, tan.into_pyarray(py).reshape([n, d])?))
     }
 

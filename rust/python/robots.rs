@@ -1,6 +1,7 @@
 //! `platoon._core.RobotSimulation`: the robot mode, advanced in chunks with the GIL released.
 
 use super::convert::{array_vec, shaped, Fields};
+use super::guarded;
 use super::simulation::PySimulation;
 use super::world::{body, laser, obstacle};
 use crate::robot::{
@@ -174,7 +175,7 @@ impl PyRobotSimulation {
             stall,
             threads,
         };
-        Ok(PyRobotSimulation { sim: spec.build()? })
+        Ok(PyRobotSimulation { sim: guarded(|| spec.build())? })
     }
 
     /// Robots.
@@ -222,7 +223,7 @@ impl PyRobotSimulation {
         }
         let mut f = RobotFrames::default();
         let sim = &mut self.sim;
-        py.detach(|| sim.advance(steps, record_every, scan_every, &mut f))?;
+        py.detach(|| guarded(|| sim.advance(steps, record_every, scan_every, &mut f)))?;
         frames_to_dict(py, f, self.sim.robots(), self.sim.samples())
     }
 
@@ -230,7 +231,8 @@ impl PyRobotSimulation {
     #[pyo3(signature = (scan = false))]
     fn snapshot<'py>(&mut self, py: Python<'py>, scan: bool) -> PyResult<Bound<'py, PyDict>> {
         let mut f = RobotFrames::default();
-        self.sim.snapshot(&mut f, scan)?;
+        let sim = &mut self.sim;
+        guarded(|| sim.snapshot(&mut f, scan))?;
         frames_to_dict(py, f, self.sim.robots(), self.sim.samples())
     }
 

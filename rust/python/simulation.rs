@@ -1,6 +1,7 @@
 //! `platoon._core.Simulation`: a point-robot DGVF run, advanced in chunks with the GIL released.
 
 use super::convert::{array_vec, shaped};
+use super::guarded;
 use super::path::PyPath;
 use crate::integrate::Integrator;
 use crate::repulsion::RepulsionKind;
@@ -97,7 +98,7 @@ impl PySimulation {
             alpha_max,
             threads,
         };
-        Ok(PySimulation { sim: spec.build()?, spec })
+        Ok(PySimulation { sim: guarded(|| spec.build())?, spec })
     }
 
     /// Robots in the platoon.
@@ -140,14 +141,16 @@ impl PySimulation {
         }
         let start = self.sim.steps_done();
         let rows = (start + steps).div_ceil(record_every) - start.div_ceil(record_every);
-        let mut frames = self.sim.frames(rows as usize + snapshot as usize);
+        let mut frames = self.sim.try_frames(rows as u128 + snapshot as u128)?;
         let sim = &mut self.sim;
         py.detach(|| {
-            sim.advance(steps, record_every, &mut frames)?;
-            if snapshot {
-                sim.snapshot(&mut frames);
-            }
-            Ok::<_, CoreError>(())
+            guarded(|| {
+                sim.advance(steps, record_every, &mut frames)?;
+                if snapshot {
+                    sim.snapshot(&mut frames);
+                }
+                Ok::<_, CoreError>(())
+            })
         })?;
         frames_to_dict(py, frames)
     }
@@ -155,7 +158,11 @@ impl PySimulation {
     /// The current state as one recorded row.
     fn snapshot<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let mut frames = self.sim.frames(1);
-        self.sim.snapshot(&mut frames);
+        let sim = &mut self.sim;
+        guarded(|| {
+            sim.snapshot(&mut frames);
+            Ok::<_, CoreError>(())
+        })?;
         frames_to_dict(py, frames)
     }
 }

@@ -2,21 +2,21 @@
 //! casts and contact queries (the heavy calls release the GIL).
 
 use super::convert::{array_vec, Fields};
-use crate::world::{
-    bitmap_obstacles, thread_pool, BitmapFit, BitmapPlacement, Body, Hit, LaserSpec, Obstacle, World,
-};
+use super::guarded;
+use crate::error::try_filled;
+use crate::pool::Pool;
+use crate::world::{bitmap_obstacles, BitmapFit, BitmapPlacement, Body, Hit, LaserSpec, Obstacle, World};
 use crate::CoreError;
 use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use rayon::ThreadPool;
 
 /// Obstacles, robot bodies (one dict per pose, or one dict for all) and their shared laser.
 #[pyclass(name = "World", module = "platoon._core")]
 pub struct PyWorld {
     world: World,
     laser: LaserSpec,
-    pool: Option<ThreadPool>,
+    pool: Pool,
     threads: Option<usize>,
 }
 
@@ -138,8 +138,8 @@ impl PyWorld {
                 .collect::<PyResult<_>>()?
         };
         let laser = self::laser(laser.as_ref())?;
-        let pool = threads.map(thread_pool).transpose()?;
-        let world = py.detach(|| World::new(obstacles, bodies, &poses))?;
+        let pool = Pool::new(threads)?;
+        let world = py.detach(|| guarded(|| World::new(obstacles, bodies, &poses)))?;
         Ok(PyWorld { world, laser, pool, threads })
     }
 
@@ -161,7 +161,7 @@ impl PyWorld {
         self.laser.samples
     }
 
-    /// Threads of the world's own pool; None when scans use rayon's global pool.
+    /// Threads of the world's own pool; None when scans use the shared pool (one per core).
     #[getter]
     fn threads(&self) -> Option<usize> {
         self.threads
@@ -204,9 +204,14 @@ impl PyWorld {
     /// Every robot's laser readings, float32 (N, samples), robots in parallel, GIL released.
     fn scan<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let (n, samples) = (self.world.robot_count(), self.laser.samples);
-        let mut out = vec![0.0_f32; n * samples];
-        let (world, laser, pool) = (&self.world, &self.laser, self.pool.as_ref());
-        py.detach(|| world.scan_all(std::slice::from_ref(laser), &mut out, pool))?;
+        let mut out = try_filled(
+            n as u128 * samples as u128,
+            0.0_f32,
+            "laser.samples",
+            &format!("the scans of {n} robots with {samples} beams each"),
+        )?;
+        let (world, laser, pool) = (&self.world, &self.laser, &self.pool);
+        py.detach(|| guarded(|| world.scan_all(std::slice::from_ref(laser), &mut out, pool)))?;
         out.into_pyarray(py).reshape([n, samples])
     }
 
@@ -238,16 +243,16 @@ impl PyWorld {
     }
 
     /// Every intersection now: (robot, "obstacle" | "robot", index, depth), sorted.
-    fn collisions(&self, py: Python<'_>) -> Vec<(usize, &'static str, usize, f64)> {
+    fn collisions(&self, py: Python<'_>) -> PyResult<Vec<(usize, &'static str, usize, f64)>> {
         let world = &self.world;
-        let contacts = py.detach(|| world.collisions());
-        contacts
+        let contacts = py.detach(|| guarded(|| Ok::<_, PyErr>(world.collisions())))?;
+        Ok(contacts
             .into_iter()
             .map(|(i, c)| {
                 let (kind, index) = hit(c.other);
                 (i, kind, index, c.depth)
             })
-            .collect()
+            .collect())
     }
 
     /// Whether robot `robot`'s body, at `pose` (default: its current pose), touches an obstacle.
@@ -295,7 +300,7 @@ impl PyWorld {
             }
         };
         let placement = BitmapPlacement { center, size, fit };
-        let obstacles = py.detach(|| bitmap_obstacles(&img, w, h, &placement))?;
+        let obstacles = py.detach(|| guarded(|| bitmap_obstacles(&img, w, h, &placement)))?;
         let out = PyList::empty(py);
         for o in obstacles {
             let Obstacle::Box { center, half_extents, angle } = o else {

@@ -5,6 +5,7 @@ use super::point::{AnyPointSim, Recorder, Row};
 use super::summary::{RunSummary, SummaryRecorder, SummarySpec};
 use crate::error::{CoreError, CoreResult};
 use crate::math::Real;
+use crate::pool::Pool;
 use rayon::prelude::*;
 
 /// A mutable output buffer of either precision.
@@ -90,7 +91,8 @@ impl Recorder for RowSink<'_> {
 pub struct Batch {
     sims: Vec<AnyPointSim>,
     summaries: Option<Vec<SummaryRecorder>>,
-    pool: Option<rayon::ThreadPool>,
+    /// Where the rollouts run (fork-safe, see `crate::pool`).
+    pool: Pool,
 }
 
 impl Batch {
@@ -119,16 +121,7 @@ impl Batch {
                 return Err(CoreError::invalid("summary", "one summary spec per rollout"));
             }
         }
-        let pool = match threads {
-            Some(0) => return Err(CoreError::invalid("threads", "must be >= 1 (or unset for all cores)")),
-            Some(t) => Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(t)
-                    .build()
-                    .map_err(|e| CoreError::invalid("threads", format!("cannot start {t} threads: {e}")))?,
-            ),
-            None => None,
-        };
+        let pool = Pool::new(threads)?;
         let summaries = summaries.map(|s| s.into_iter().map(SummaryRecorder::new).collect());
         Ok(Batch { sims, summaries, pool })
     }
@@ -203,13 +196,13 @@ impl Batch {
                 .map(work)
                 .collect()
         };
-        let results = match &self.pool {
-            Some(pool) => pool.install(run),
-            None => run(),
-        };
+        let results = self.pool.install(run)?;
         for (k, r) in results.into_iter().enumerate() {
             if let Err(CoreError::NonFinite { step, robot, hint }) = r {
                 return Err(CoreError::NonFinite { step, robot, hint: format!("rollout {k}: {hint}") });
+            }
+            if let Err(CoreError::Diverged { step, robot, error, limit, .. }) = r {
+                return Err(CoreError::Diverged { rollout: Some(k), step, robot, error, limit });
             }
             r?;
         }

@@ -2,12 +2,13 @@
 
 use super::lanes;
 use super::sorted::{Scatter, Sink, SortedPlatoon};
-use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
+use crate::error::{check_size, finite, non_negative, positive, try_reserve, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
 use crate::integrate::{euler_step, euler_update, rk4_step, Integrator, Rk4Scratch, State};
 use crate::math::{wrap, Real, Vector};
 use crate::neighbors::{pair_sums, BRUTE_FORCE_MAX};
 use crate::path::{AnyPath, Builtin, Dispatch, Path, PathVisitor};
+use crate::pool::Pool;
 use crate::repulsion::{Repulsion, RepulsionKind};
 use crate::target::SharedTarget;
 use std::sync::Arc;
@@ -83,17 +84,25 @@ impl Frames {
     /// Empty frames for `robots` robots in `dim` dimensions, with room for `rows` (and for
     /// the small-platoon loop's full-width writes past the last row).
     pub fn with_capacity(robots: usize, dim: usize, rows: usize) -> Self {
-        let slack = LANE_ROW * dim;
-        Frames {
-            robots,
-            dim,
-            t: Vec::with_capacity(rows),
-            x: Vec::with_capacity(rows * robots * dim + slack),
-            w: Vec::with_capacity(rows * robots + slack),
-            w_star: Vec::with_capacity(rows),
-            repulsion: Vec::with_capacity(rows * robots + slack),
-            path_error: Vec::with_capacity(rows * robots * dim + slack),
-        }
+        Self::try_with_capacity(robots, dim, rows as u128).expect("frames within this machine's memory")
+    }
+
+    /// [`Frames::with_capacity`] for a number of rows that comes from input: checked against
+    /// this machine's memory and allocated fallibly (an error naming `steps`, not an abort).
+    pub fn try_with_capacity(robots: usize, dim: usize, rows: u128) -> CoreResult<Self> {
+        let slack = (LANE_ROW * dim) as u128;
+        let (n, d) = (robots as u128, dim as u128);
+        let what = format!("recording {rows} rows of {robots} robots in {dim}-D");
+        let per_row = 2 + n * (2 * d + 2);
+        check_size("steps", &what, rows.saturating_mul(per_row), 8)?;
+        let mut f = Frames { robots, dim, ..Frames::default() };
+        try_reserve(&mut f.t, rows, "steps", &what)?;
+        try_reserve(&mut f.w_star, rows, "steps", &what)?;
+        try_reserve(&mut f.x, rows * n * d + slack, "steps", &what)?;
+        try_reserve(&mut f.w, rows * n + slack, "steps", &what)?;
+        try_reserve(&mut f.repulsion, rows * n + slack, "steps", &what)?;
+        try_reserve(&mut f.path_error, rows * n * d + slack, "steps", &what)?;
+        Ok(f)
     }
 
     /// Number of rows recorded.
@@ -300,7 +309,11 @@ pub struct PointSim<const D: usize> {
     parallel: bool,
     /// Whether this `advance` call may step on a team of its pool's threads.
     team: bool,
-    pool: Option<Arc<rayon::ThreadPool>>,
+    /// Where parallel steps run (the shared pool unless a thread count was asked for).
+    pool: Pool,
+    /// A path error past which the run has diverged: 10^6 times the start's scale (its
+    /// largest path error or position, at least 1 m).
+    diverge_limit: Real,
 }
 
 impl<const D: usize> PointSim<D>
@@ -309,6 +322,11 @@ where
 {
     fn new(path: Arc<dyn Path<D>>, spec: &PointSimSpec) -> CoreResult<Self> {
         let n = spec.w0.len();
+        // State, velocity arrays, neighbourhood and sorted storage: about (6 D + 8) f64 per
+        // robot (more with RK4's stages), checked before any of it is allocated.
+        let per_robot =
+            (6 * D + 8 + if spec.integrator == Integrator::Rk4 { 3 * (2 * D + 2) + D + 1 } else { 0 }) * 8;
+        check_size("robots", &format!("a platoon of {n} robots in {D}-D"), n as u128, per_robot)?;
         let k = match spec.k.len() {
             1 => Vector::<D>::repeat(spec.k[0]),
             l if l == D => Vector::<D>::from_column_slice(&spec.k),
@@ -351,7 +369,7 @@ where
         let w_star = finite("target.w0", spec.w_star0)?;
         let target =
             SharedTarget { w_star: period.map_or(w_star, |p| wrap(w_star, p)), speed: gains.speed, period };
-        Ok(PointSim {
+        let mut sim = PointSim {
             field: Field { path, gains, repulsion },
             state: State { x, w, target },
             integrator: spec.integrator,
@@ -365,18 +383,12 @@ where
             hood_stale: false,
             parallel: n >= PARALLEL_MIN_ROBOTS && spec.threads != Some(1),
             team: false,
-            pool: match spec.threads {
-                Some(0) => {
-                    return Err(CoreError::invalid("threads", "must be >= 1 (or unset for all cores)"))
-                }
-                Some(t) if t > 1 && n >= PARALLEL_MIN_ROBOTS => {
-                    Some(Arc::new(rayon::ThreadPoolBuilder::new().num_threads(t).build().map_err(|e| {
-                        CoreError::invalid("threads", format!("cannot start {t} threads: {e}"))
-                    })?))
-                }
-                _ => None,
-            },
-        })
+            pool: Pool::new(spec.threads)?,
+            diverge_limit: 0.0,
+        };
+        let scale = sim.state.x.iter().map(|x| x.norm()).fold(sim.largest_path_error().1.max(1.0), Real::max);
+        sim.diverge_limit = 1e6 * scale;
+        Ok(sim)
     }
 
     /// The field (path, gains with the resolved C, repulsion).
@@ -451,8 +463,9 @@ where
             self.hood_stale = false;
         }
         if !self.vel_valid {
-            let s = &self.state;
-            self.field.velocities(&s.x, &s.w, s.target.w_star, &mut self.vel, self.parallel);
+            let (s, field, vel) = (&self.state, &self.field, &mut self.vel);
+            self.pool
+                .run(self.parallel, |parallel| field.velocities(&s.x, &s.w, s.target.w_star, vel, parallel));
             self.vel_valid = true;
         }
     }
@@ -482,19 +495,50 @@ where
         // when this call owns its pool's threads: called from outside any rayon pool (a batch
         // runs rollouts on its pool, whose threads are busy with others), with threads that
         // each have a core to spin on.
-        self.team = self.parallel && rayon::current_thread_index().is_none() && {
-            static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
-            let cores = *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |c| c.get()));
-            let threads =
-                self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
-            threads > 1 && threads <= cores
+        let outside = rayon::current_thread_index().is_none();
+        self.team = self.parallel && outside && {
+            let threads = self.pool.current_num_threads();
+            threads > 1 && threads <= crate::pool::cores()
         };
-        let result = match self.pool.clone() {
-            Some(pool) => pool.install(|| self.advance_here(steps, record_every, frames)),
-            None => self.advance_here(steps, record_every, frames),
+        // Parallel steps run in this simulation's pool (fork-safe, see `crate::pool`), or in
+        // the pool of the caller that already runs on one (a batch's rollouts).
+        let result = if self.parallel && outside {
+            let pool = self.pool.get()?;
+            pool.install(|| self.advance_here(steps, record_every, frames))
+        } else {
+            self.advance_here(steps, record_every, frames)
         };
         self.team = false;
-        result
+        result?;
+        self.check_scale()
+    }
+
+    /// The largest distance of a robot from the path, and that robot: `|x - f(w)|`.
+    fn largest_path_error(&self) -> (usize, Real) {
+        let path = &self.field.path;
+        let mut worst = (0, 0.0);
+        for (i, (x, &w)) in self.state.x.iter().zip(&self.state.w).enumerate() {
+            let e = (x - path.position(w)).norm();
+            if e > worst.1 {
+                worst = (i, e);
+            }
+        }
+        worst
+    }
+
+    /// A state that stayed finite but whose path error grew past `diverge_limit`, as an error.
+    fn check_scale(&self) -> CoreResult<()> {
+        let (robot, error) = self.largest_path_error();
+        if error > self.diverge_limit {
+            return Err(CoreError::Diverged {
+                rollout: None,
+                step: self.step,
+                robot,
+                error,
+                limit: self.diverge_limit,
+            });
+        }
+        Ok(())
     }
 
     fn advance_here<R: Recorder + Send>(
@@ -944,6 +988,12 @@ impl AnyPointSim {
         Frames::with_capacity(self.robots(), self.dim(), rows)
     }
 
+    /// Empty frames sized for `rows` rows, a number that comes from input (see
+    /// [`Frames::try_with_capacity`]).
+    pub fn try_frames(&self, rows: u128) -> CoreResult<Frames> {
+        Frames::try_with_capacity(self.robots(), self.dim(), rows)
+    }
+
     /// See [`PointSim::advance`].
     pub fn advance<R: Recorder + Send>(
         &mut self,
@@ -1075,6 +1125,51 @@ mod tests {
             Err(CoreError::NonFinite { robot: 0, step, .. }) => assert!(step > 0),
             other => panic!("expected NonFinite, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_run_that_grows_without_bound_is_an_error_before_it_overflows() {
+        // k = 30 at dt = 0.1 on the reference's circle: Euler's factor |1 - dt k (1 + r^2)| is
+        // about 12, so the path error grows 12-fold per step; it stays finite for ~280 steps.
+        for n in [3, 40] {
+            let w0: Vec<f64> = (0..n).map(|i| 0.1 * i as f64).collect();
+            let x0: Vec<f64> = w0.iter().flat_map(|w| [2.0 * w.cos(), 2.0 * w.sin()]).collect();
+            let mut s = spec(circle(1.6), x0, w0, Integrator::Euler);
+            s.k = vec![30.0];
+            let mut sim = s.build().unwrap();
+            let mut steps = 0;
+            let err = loop {
+                match sim.advance(10, 1, &mut Discard) {
+                    Ok(()) => steps += 10,
+                    Err(e) => break e,
+                }
+                assert!(steps < 1000, "never stopped");
+            };
+            match err {
+                CoreError::Diverged { step, error, limit, rollout: None, .. } => {
+                    assert!(error > limit && limit >= 1e6 && error.is_finite(), "{error} {limit}");
+                    assert!(step <= 30, "{step}");
+                }
+                other => panic!("expected Diverged, got {other:?}"),
+            }
+        }
+        // A run that converges is left alone, at any length.
+        let mut ok =
+            spec(circle(1.6), vec![-2.0, -2.0, 2.0, 3.0], vec![0.5, 1.0], Integrator::Euler).build().unwrap();
+        ok.advance(5000, 1000, &mut Discard).unwrap();
+    }
+
+    #[test]
+    fn recording_more_rows_than_memory_holds_is_an_error_naming_steps() {
+        let sim = spec(circle(1.6), vec![-2.0, -2.0], vec![0.5], Integrator::Euler).build().unwrap();
+        match sim.try_frames(1 << 62) {
+            Err(CoreError::Invalid { field, message }) => {
+                assert_eq!(field, "steps");
+                assert!(message.contains("bytes") && message.contains("this machine has"), "{message}");
+            }
+            other => panic!("expected an error, got {other:?}"),
+        }
+        assert_eq!(sim.try_frames(10).unwrap().t.capacity(), 10);
     }
 
     #[test]

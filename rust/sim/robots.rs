@@ -2,14 +2,16 @@
 //! planner (the reference's goal barrier) or following the field continuously.
 
 use super::point::{PointSim, PointSimSpec};
+use crate::error::{check_size, try_filled, try_reserve};
 use crate::error::{positive, CoreError, CoreResult};
 use crate::math::{Real, Vector};
 use crate::path::AnyPath;
+use crate::pool::Pool;
 use crate::robot::{
     integrate, Command, ControllerSpec, Event, FieldFollow, GoalController, Limits, Odometry, OdometryNoise,
     Pose,
 };
-use crate::world::{thread_pool, Body, Hit, LaserSpec, Obstacle, World};
+use crate::world::{Body, Hit, LaserSpec, Obstacle, World};
 
 /// How the planner and the robots interact.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -71,7 +73,7 @@ pub struct RobotSimSpec {
     pub odometry: OdometryNoise,
     /// Whether a robot that would move into an obstacle or robot stays put (Stage's stall).
     pub stall: bool,
-    /// Worker threads for the scans (None: rayon's global pool).
+    /// Worker threads for the scans (None: one per core).
     pub threads: Option<usize>,
 }
 
@@ -126,7 +128,7 @@ pub struct RobotSim {
     ranges: Vec<f32>,
     min_range: Vec<Real>,
     touching: Vec<bool>,
-    pool: Option<rayon::ThreadPool>,
+    pool: Pool,
     step: u64,
     /// (time, robot, kind) of every event so far.
     pub events: Vec<(Real, usize, EventKind)>,
@@ -207,6 +209,15 @@ impl RobotSimSpec {
             spec => Drivers::Goals((0..n).map(|_| spec.build()).collect::<CoreResult<_>>()?),
         };
         let samples = self.laser.as_ref().map_or(0, |l| l.samples);
+        // Sizes from input, checked before anything is allocated: the scan buffer and the
+        // laser's beam table.
+        let ranges = try_filled(
+            n as u128 * samples as u128,
+            0.0f32,
+            "laser.samples",
+            &format!("the scans of {n} robots with {samples} beams each"),
+        )?;
+        check_size("laser.samples", &format!("a beam table of {samples} beams"), samples as u128, 16)?;
         Ok(RobotSim {
             path: self.planner.path.clone(),
             planner,
@@ -223,10 +234,10 @@ impl RobotSimSpec {
             cmds: vec![Command::ZERO; n],
             poses: self.poses.clone(),
             need_goals: true,
-            ranges: vec![0.0; n * samples],
+            ranges,
             min_range: vec![Real::INFINITY; n],
             touching: vec![false; n],
-            pool: self.threads.map(thread_pool).transpose()?,
+            pool: Pool::new(self.threads)?,
             step: 0,
             events: Vec::new(),
         })
@@ -267,7 +278,7 @@ impl RobotSim {
         let Some(laser) = &self.laser else { return Ok(()) };
         // Noise is keyed on the control step, however often the poses were updated.
         self.world.set_step(self.step);
-        self.world.scan_all(std::slice::from_ref(laser), &mut self.ranges, self.pool.as_ref())?;
+        self.world.scan_all(std::slice::from_ref(laser), &mut self.ranges, &self.pool)?;
         let samples = laser.samples;
         for (m, r) in self.min_range.iter_mut().zip(self.ranges.chunks_exact(samples)) {
             *m = r.iter().fold(f32::INFINITY, |a, &b| a.min(b)) as Real;
@@ -407,11 +418,40 @@ impl RobotSim {
         f: &mut RobotFrames,
     ) -> CoreResult<()> {
         let every = record_every.max(1);
+        self.reserve(f, steps, every, scan_every)?;
         for _ in 0..steps {
             if self.step % every == 0 {
                 self.record_with_scan(f, every, scan_every)?;
             }
             self.control_step()?;
+        }
+        Ok(())
+    }
+
+    /// Room in `f` for the rows (and scans) of the next `steps` control periods, checked
+    /// against this machine's memory first.
+    fn reserve(&self, f: &mut RobotFrames, steps: u64, every: u64, scan_every: u64) -> CoreResult<()> {
+        let rows = ((self.step + steps).div_ceil(every) - self.step.div_ceil(every)) as u128;
+        let n = self.robots() as u128;
+        let what = |k: u128| format!("recording {rows} rows of {n} robots ({k} values each)");
+        let field = "steps";
+        try_reserve(&mut f.t, rows, field, &what(1))?;
+        try_reserve(&mut f.w_star, rows, field, &what(1))?;
+        try_reserve(&mut f.pose, rows * n * 3, field, &what(3))?;
+        try_reserve(&mut f.goal, rows * n * 2, field, &what(2))?;
+        try_reserve(&mut f.cmd, rows * n * 2, field, &what(2))?;
+        try_reserve(&mut f.w, rows * n, field, &what(1))?;
+        try_reserve(&mut f.repulsion, rows * n, field, &what(1))?;
+        try_reserve(&mut f.path_error, rows * n * 2, field, &what(2))?;
+        if scan_every > 0 && self.laser.is_some() {
+            let scans = rows.div_ceil(scan_every as u128);
+            try_reserve(&mut f.scan_t, scans, "laser.record_scan_every", "the scan times")?;
+            try_reserve(
+                &mut f.scan,
+                scans * self.ranges.len() as u128,
+                "laser.record_scan_every",
+                &format!("recording {scans} scans of {n} robots with {} beams", self.samples()),
+            )?;
         }
         Ok(())
     }
@@ -620,8 +660,7 @@ mod tests {
         // Spacing that fits n robots on the circle.
         let d = 2.0 * PI / n as f64;
         (planner.d_opt, planner.r, planner.r_top, planner.big_r) = (d, 0.5 * d, 0.2 * d, 1.5 * d);
-        let mut laser = LaserSpec::default();
-        laser.samples = 31;
+        let laser = LaserSpec { samples: 31, ..LaserSpec::default() };
         RobotSimSpec {
             planner,
             poses,
@@ -648,7 +687,7 @@ mod tests {
             (Mode::Continuous, ControllerSpec::Field(FieldFollowParams::default())),
         ];
         for n in [32, 33, 100] {
-            for (mode, controller) in modes.clone() {
+            for (mode, controller) in modes {
                 let spec = platoon_of(n, mode, controller);
                 let mut sim = spec.build().unwrap();
                 let mut f = RobotFrames::default();

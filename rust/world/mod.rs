@@ -17,4 +17,4 @@ pub use bitmap::{bitmap_obstacles, bitmap_rects, BitmapFit, BitmapPlacement, Pix
 pub use laser::LaserSpec;
 pub use primitive::{Overlap, Primitive};
 pub use shapes::{Body, Obstacle};
-pub use world::{thread_pool, Contact, Hit, World};
+pub use world::{Contact, Hit, World};

@@ -11,9 +11,9 @@
 use std::cell::Cell;
 use std::sync::{Arc, Mutex};
 
+use crate::pool::Pool;
 use parry2d::partitioning::{Bvh, BvhBuildStrategy};
 use rayon::prelude::*;
-use rayon::ThreadPool;
 
 use super::laser::LaserSpec;
 use super::math::{f32_above, f32_down, f32_up, outward_aabb, ray_aabb_entry, rotate, unit, V2};
@@ -281,15 +281,10 @@ impl World {
     }
 
     /// Scans every robot into `out` (robot-major, `robots x samples`), robots in parallel on
-    /// `pool` (rayon's global pool if `None`). `specs` holds one laser for all robots or one per
+    /// `pool`. `specs` holds one laser for all robots or one per
     /// robot, all with the same `samples`. Each robot's readings depend only on the world, so
     /// they are bit-identical whatever the pool size.
-    pub fn scan_all(
-        &self,
-        specs: &[LaserSpec],
-        out: &mut [f32],
-        pool: Option<&ThreadPool>,
-    ) -> CoreResult<()> {
+    pub fn scan_all(&self, specs: &[LaserSpec], out: &mut [f32], pool: &Pool) -> CoreResult<()> {
         let n = self.robot_count();
         if specs.is_empty() || (specs.len() != 1 && specs.len() != n) {
             return Err(CoreError::invalid(
@@ -314,7 +309,7 @@ impl World {
             ));
         }
         let spec_of = |i: usize| &specs[if specs.len() == 1 { 0 } else { i }];
-        let serial = n <= 1 || pool.is_some_and(|p| p.current_num_threads() <= 1);
+        let serial = n <= 1 || pool.current_num_threads() <= 1;
         if serial {
             // On the caller's thread: handing a job to a one-thread pool costs a context
             // switch each way, longer than a scan.
@@ -323,15 +318,17 @@ impl World {
             }
             return Ok(());
         }
-        let mut job = || {
-            out.par_chunks_mut(samples)
-                .enumerate()
-                .for_each(|(i, ranges)| self.scan_into(i, spec_of(i), ranges))
-        };
-        match pool {
-            Some(pool) => pool.install(job),
-            None => job(),
-        }
+        pool.run(true, |parallel| {
+            if parallel {
+                out.par_chunks_mut(samples)
+                    .enumerate()
+                    .for_each(|(i, ranges)| self.scan_into(i, spec_of(i), ranges))
+            } else {
+                out.chunks_mut(samples)
+                    .enumerate()
+                    .for_each(|(i, ranges)| self.scan_into(i, spec_of(i), ranges))
+            }
+        });
         Ok(())
     }
 
@@ -524,17 +521,6 @@ fn bvh_cast(
         },
     );
     found.get().map(|id| (id, best.get()))
-}
-
-/// A rayon pool of `threads` threads for [`World::scan_all`]; build it once per run.
-pub fn thread_pool(threads: usize) -> CoreResult<ThreadPool> {
-    if threads == 0 {
-        return Err(CoreError::invalid("threads", "must be >= 1"));
-    }
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| CoreError::invalid("threads", format!("could not start {threads} threads: {e}")))
 }
 
 #[cfg(test)]
@@ -781,14 +767,14 @@ mod tests {
         let exact_spec = LaserSpec { noise_std: 0.0, ..spec };
         let n = w.robot_count() * spec.samples;
         let mut exact = vec![0.0_f32; n];
-        w.scan_all(&[exact_spec], &mut exact, None).unwrap();
+        w.scan_all(&[exact_spec], &mut exact, &Pool::new(None).unwrap()).unwrap();
         assert!(exact.iter().all(|&r| r > 0.1 && r < 30.0), "the room is closed, robots are free");
         let mut noisy = vec![0.0_f32; n];
         let (mut sum, mut sum2, mut count) = (0.0, 0.0, 0.0);
         let mut first = Vec::new();
         for step in 0..50 {
             w.set_robot_poses(&poses).unwrap();
-            w.scan_all(&[spec], &mut noisy, None).unwrap();
+            w.scan_all(&[spec], &mut noisy, &Pool::new(None).unwrap()).unwrap();
             if step == 0 {
                 first = noisy.clone();
             }
@@ -808,16 +794,16 @@ mod tests {
         let (mut w2, _) = room(8);
         w2.set_step(1);
         let mut again = vec![0.0_f32; n];
-        w2.scan_all(&[spec], &mut again, None).unwrap();
+        w2.scan_all(&[spec], &mut again, &Pool::new(None).unwrap()).unwrap();
         assert_eq!(again, first);
-        w2.scan_all(&[LaserSpec { seed: 100, ..spec }], &mut again, None).unwrap();
+        w2.scan_all(&[LaserSpec { seed: 100, ..spec }], &mut again, &Pool::new(None).unwrap()).unwrap();
         assert_ne!(again, first);
         // Bit-identical across pool sizes, and scan_all equals robot-by-robot scan.
         let mut reference = vec![0.0_f32; n];
-        w.scan_all(&[spec], &mut reference, Some(&thread_pool(1).unwrap())).unwrap();
+        w.scan_all(&[spec], &mut reference, &Pool::new(Some(1)).unwrap()).unwrap();
         for threads in [2, 3, 8] {
             let mut out = vec![0.0_f32; n];
-            w.scan_all(&[spec], &mut out, Some(&thread_pool(threads).unwrap())).unwrap();
+            w.scan_all(&[spec], &mut out, &Pool::new(Some(threads)).unwrap()).unwrap();
             assert!(out.iter().zip(&reference).all(|(a, b)| a.to_bits() == b.to_bits()), "{threads}");
         }
         for (i, chunk) in reference.chunks(spec.samples).enumerate() {
@@ -841,7 +827,7 @@ mod tests {
         let w = World::new(obs, vec![Body::Disc { radius: 0.01 }; 4], &poses).unwrap();
         let spec = LaserSpec { fov: TAU, samples: 720, range_max: 30.0, ..LaserSpec::default() };
         let mut out = vec![0.0_f32; 4 * 720];
-        w.scan_all(&[spec], &mut out, None).unwrap();
+        w.scan_all(&[spec], &mut out, &Pool::new(None).unwrap()).unwrap();
         let mut hits = 0;
         for (i, p) in poses.iter().enumerate() {
             for k in 0..spec.samples {
@@ -917,14 +903,18 @@ mod tests {
         assert_eq!(field_of(w.scan(2, &spec, &mut out[..4])), "robot");
         assert_eq!(field_of(w.scan(0, &spec, &mut out)), "out");
         assert_eq!(field_of(w.scan(0, &LaserSpec { fov: -1.0, ..spec }, &mut out[..4])), "laser.fov");
-        assert_eq!(field_of(w.scan_all(&[spec; 3], &mut out, None)), "laser");
+        assert_eq!(field_of(w.scan_all(&[spec; 3], &mut out, &Pool::new(None).unwrap())), "laser");
         assert_eq!(
-            field_of(w.scan_all(&[spec, LaserSpec { samples: 5, ..spec }], &mut out, None)),
+            field_of(w.scan_all(
+                &[spec, LaserSpec { samples: 5, ..spec }],
+                &mut out,
+                &Pool::new(None).unwrap()
+            )),
             "laser.samples"
         );
-        assert_eq!(field_of(w.scan_all(&[spec], &mut out[..7], None)), "out");
-        assert_eq!(field_of(thread_pool(0)), "threads");
-        assert!(w.scan_all(&[spec], &mut out, None).is_ok());
+        assert_eq!(field_of(w.scan_all(&[spec], &mut out[..7], &Pool::new(None).unwrap())), "out");
+        assert_eq!(field_of(Pool::new(Some(0))), "threads");
+        assert!(w.scan_all(&[spec], &mut out, &Pool::new(None).unwrap()).is_ok());
     }
 
     /// Every beam's nearest hit by brute force: each piece tested along the same direction.
@@ -993,7 +983,7 @@ mod tests {
             ];
             for spec in specs {
                 let mut out = vec![0.0_f32; n * spec.samples];
-                w.scan_all(&[spec], &mut out, None).unwrap();
+                w.scan_all(&[spec], &mut out, &Pool::new(None).unwrap()).unwrap();
                 for r in 0..n {
                     // Rectangles are cast by the slab test, other pieces as by `cast_ray`:
                     // readings agree to a float32 rounding, and mostly to the bit.
@@ -1021,12 +1011,12 @@ mod tests {
         let spec = LaserSpec::default();
         let mut out = vec![0.0_f32; 50 * spec.samples];
         for threads in [1, 2, 4] {
-            let pool = thread_pool(threads).unwrap();
-            w.scan_all(&[spec], &mut out, Some(&pool)).unwrap();
+            let pool = Pool::new(Some(threads)).unwrap();
+            w.scan_all(&[spec], &mut out, &pool).unwrap();
             let reps = 40;
             let t = std::time::Instant::now();
             for _ in 0..reps {
-                w.scan_all(&[spec], &mut out, Some(&pool)).unwrap();
+                w.scan_all(&[spec], &mut out, &pool).unwrap();
             }
             let s = t.elapsed().as_secs_f64();
             let rays = (reps * 50 * spec.samples) as f64;
@@ -1063,11 +1053,11 @@ mod tests {
         }
         let w = World::new(obs, vec![Body::ERRATIC; 50], &poses).unwrap();
         for threads in [1, 2] {
-            let pool = thread_pool(threads).unwrap();
+            let pool = Pool::new(Some(threads)).unwrap();
             let reps = 40;
             let t = std::time::Instant::now();
             for _ in 0..reps {
-                w.scan_all(&[spec], &mut out, Some(&pool)).unwrap();
+                w.scan_all(&[spec], &mut out, &pool).unwrap();
             }
             let s = t.elapsed().as_secs_f64();
             let rays = (reps * 50 * spec.samples) as f64;
