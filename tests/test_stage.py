@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from PIL import Image
 
+import platoon
 from platoon.errors import ConfigError, PlatoonWarning
 from platoon.stage import (
     StageFloorplan,
@@ -27,7 +28,7 @@ from platoon.stage import (
     StageSize,
     load_world,
 )
-from platoon.stage.bitmap import _merge_runs
+from platoon.stage.bitmap import MAX_BOXES, _merge_runs
 
 DATA = Path(__file__).resolve().parent / "data" / "stage"
 TFG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "tfg"
@@ -254,6 +255,57 @@ def test_merged_boxes_of_noise_and_blocks(h: int, w: int, density: float, seed: 
     blocks = np.kron(rng.random((h // 8 + 1, w // 8 + 1)) < density, np.ones((8, 8), bool))
     for grid in (noise, blocks[:h, :w], noise ^ blocks[:h, :w]):
         check_boxes(grid, _merge_runs(grid))
+
+
+def paint(boxes: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """How many pixel boxes (row0, row1, col0, col1) cover each pixel (a 2-D difference array)."""
+    h, w = shape
+    r0, r1, c0, c1 = boxes.T
+
+    def corners(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return np.bincount(rows * (w + 1) + cols, minlength=(h + 1) * (w + 1))
+
+    d = corners(r0, c0) - corners(r0, c1) - corners(r1, c0) + corners(r1, c1)
+    return d.reshape(h + 1, w + 1).cumsum(axis=0).cumsum(axis=1)[:h, :w]
+
+
+@pytest.mark.slow
+def test_a_big_noise_bitmap_loads_and_is_refused_clearly(tmp_path: Path) -> None:
+    """3000 x 3000 pixels of noise: read and merged in bounded time, then refused by name."""
+    rng = np.random.default_rng(7)
+    noise = rng.random((3000, 3000)) < 0.5
+    Image.fromarray(np.where(noise, 0, 255).astype(np.uint8), "L").save(
+        tmp_path / "noise.png", compress_level=1
+    )
+    p = write(tmp_path, 'model( name "n" size [ 30 30 1 ]\n  bitmap "noise.png" )\n')
+    (fp,) = load_world(p).floorplans
+    np.testing.assert_array_equal(fp.occupied_grid(), noise)
+    boxes = _merge_runs(fp.occupied_grid())
+    assert len(boxes) > MAX_BOXES  # about 2.06 million: noise hardly merges
+    np.testing.assert_array_equal(paint(boxes, noise.shape), noise)  # exact cover, no overlaps
+    with pytest.raises(ConfigError) as e:
+        fp.rectangles()
+    assert e.value.field == f"{p}:2:10"  # the bitmap's value in the world file
+    msg = str(e.value)
+    assert str(tmp_path / "noise.png") in msg and "3000 x 3000 = 9,000,000 pixels" in msg
+    assert f"{len(boxes):,} boxes" in msg and "limit of 1,000,000" in msg
+    data = platoon.load_scenario("reference-robots-3").to_dict()  # the robot mode refuses it too
+    data["world"] = {"stage": str(p)}
+    with pytest.raises(ConfigError) as e:
+        platoon.Scenario.from_dict(data)
+    assert e.value.field == f"{p}:2:10"
+    # the same size with structure merges into few boxes and loads
+    blocks = np.kron(rng.random((30, 30)) < 0.5, np.ones((100, 100), bool))
+    Image.fromarray(np.where(blocks, 0, 255).astype(np.uint8), "L").save(
+        tmp_path / "noise.png", compress_level=1
+    )
+    (fp,) = load_world(p).floorplans
+    rects = fp.rectangles()
+    assert len(rects) < 900 and np.array_equal(paint(_merge_runs(blocks), blocks.shape), blocks)
+    area = np.sum((rects[:, 2] - rects[:, 0]) * (rects[:, 3] - rects[:, 1]))
+    bb = np.nonzero(blocks)
+    span = (bb[0].max() - bb[0].min() + 1) * (bb[1].max() - bb[1].min() + 1)
+    assert area == pytest.approx(blocks.sum() / span * 900, rel=1e-12)
 
 
 # --------------------------------------------------------------------------- macros, includes

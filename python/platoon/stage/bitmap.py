@@ -8,6 +8,12 @@ import numpy as np
 
 from ..errors import ConfigError
 
+# The most boxes a floorplan may merge into. Each box becomes one obstacle of the robot mode: on
+# the 2-core dev VM a world costs about 13 us and 1.5 kB per box to build and run (scenario, core
+# World, a short run; 917k boxes: 12 s, 1.4 GB). Stage's example maps merge into at most ~6,000;
+# 3000 x 3000 pixels of noise merge into 2.06 million (27 s, 3.1 GB), refused.
+MAX_BOXES = 1_000_000
+
 
 def _bbox(grid: np.ndarray) -> tuple[int, int, int, int] | None:
     rows = np.flatnonzero(grid.any(axis=1))
@@ -48,6 +54,20 @@ def _merge_runs(grid: np.ndarray) -> np.ndarray:
     row1[o[first]] = rs[last] + 1
     boxes = np.stack([row[head], row1[head], c0[head], c1[head]], axis=1)
     return boxes.astype(np.int64, copy=False)
+
+
+def _floorplan_boxes(grid: np.ndarray, path: Path, where: str) -> np.ndarray:
+    """:func:`_merge_runs`, refused (ConfigError at ``where``) beyond :data:`MAX_BOXES` boxes."""
+    boxes = _merge_runs(grid)
+    if len(boxes) > MAX_BOXES:
+        h, w = grid.shape
+        raise ConfigError(
+            where,
+            f"bitmap {str(path)!r} ({w} x {h} = {w * h:,} pixels, {int(grid.sum()):,} dark) "
+            f"merges into {len(boxes):,} boxes, more than the limit of {MAX_BOXES:,}: each box "
+            "is an obstacle, too many to build a world from; despeckle or downscale the image",
+        )
+    return boxes
 
 
 def _read_bitmap(path: Path, where: str) -> np.ndarray:

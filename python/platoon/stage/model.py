@@ -10,7 +10,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from ..errors import ConfigError
-from .bitmap import _bbox, _merge_runs
+from .bitmap import _bbox, _floorplan_boxes
 
 Drive = Literal["diff", "omni", "car"]
 RGBA = tuple[float, float, float, float]
@@ -183,12 +183,17 @@ class StageFloorplan(StageModel):
         return (self.size.x / (c1 - c0), self.size.y / (r1 - r0))
 
     def local_rectangles(self) -> np.ndarray:
-        """Boxes (x_min, y_min, x_max, y_max) covering the occupied pixels, in the body frame."""
+        """Boxes (x_min, y_min, x_max, y_max) covering the occupied pixels, in the body frame.
+
+        ConfigError (at the ``bitmap`` value) if they are more than ``bitmap.MAX_BOXES`` (10^6).
+        """
         bb = _bbox(self.grid)
         if bb is None:
             return np.zeros((0, 4))
         r0, r1, c0, c1 = bb
-        px = _merge_runs(self.grid).astype(float)  # rows [a, b), cols [c, d)
+        where = self.where.get("bitmap", self.source)
+        px = _floorplan_boxes(self.grid, self.bitmap, where)  # rows [a, b), cols [c, d)
+        px = px.astype(float)
         sx, sy = self.size.x, self.size.y
         nr, nc = r1 - r0, c1 - c0
         out = np.empty((len(px), 4))
@@ -201,8 +206,9 @@ class StageFloorplan(StageModel):
     def rectangles(self) -> np.ndarray:
         """World-frame boxes (M, 4) = (x_min, y_min, x_max, y_max) exactly covering the dark pixels.
 
-        Runs of pixels per row are merged with identical runs of the following rows. Yaw must be a
-        multiple of 90 degrees (else ConfigError; use :meth:`local_rectangles` and ``body_pose``).
+        Runs of pixels per row are merged with identical runs of the following rows, at most
+        ``bitmap.MAX_BOXES`` (10^6) boxes (else ConfigError). Yaw must be a multiple of 90 degrees
+        (else ConfigError; use :meth:`local_rectangles` and ``body_pose``).
         """
         return self._to_world(self.local_rectangles())
 
