@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -74,3 +75,125 @@ def test_nearest_gap_against_brute_force(period):
     d[:, np.arange(80), np.arange(80)] = np.inf
     np.testing.assert_allclose(nearest_gap(w, period), d.min(axis=2), atol=1e-12)
     assert np.isnan(nearest_gap(w[:, :1], period)).all()
+
+
+_BOXED_IN = """
+name = "boxed-in"
+steps = 600
+dt = 0.1
+integrator = "euler"
+record_every = 10
+[path]
+type = "circle"
+radius = 1.8
+[control]
+k = 3.0
+speed = -1.0
+kw = 1.0
+D = 1.0
+[spacing]
+d_opt_deg = 30
+r_deg = 15
+r_top_deg = 5
+[robots]   # the reference's robots; robot 0 sits in a box of four walls
+x = [[-2.0, -2.0], [-3.5, 4.0], [2.0, 3.75]]
+w = [0.5, 1.0, 1.5]
+[robot]
+controller = "turn_then_go"
+control_period = 0.1
+theta = [0.0, 0.0, 0.0]
+[orchestration]
+mode = "goal_barrier"
+[world]
+obstacles = [
+  { type = "box", center = [-2.0, -1.6], half_extents = [0.5, 0.05] },
+  { type = "box", center = [-2.0, -2.4], half_extents = [0.5, 0.05] },
+  { type = "box", center = [-1.6, -2.0], half_extents = [0.05, 0.5] },
+  { type = "box", center = [-2.4, -2.0], half_extents = [0.05, 0.5] },
+]
+"""
+
+
+def _robots_rate(traj, tail=0.2):
+    """The robots' mean angular rate around the circle over the tail, from their poses."""
+    first = min(len(traj) - 1, int(len(traj) * (1 - tail)))
+    a = np.unwrap(np.arctan2(traj.pose[first:, :, 1], traj.pose[first:, :, 0]), axis=0)
+    return float(np.mean(a[-1] - a[0]) / (traj.t[-1] - traj.t[first]))
+
+
+def test_a_stalled_robot_run_is_stuck_not_settled(tmp_path):
+    # Robot 0 cannot leave its box: the goal barrier waits for it forever and the planner's w
+    # never moves after the first round. This printed "order settled" and "rate of w -1.0000
+    # rad/s (target -1.0000)".
+    f = tmp_path / "boxed.toml"
+    f.write_text(_BOXED_IN)
+    traj = platoon.simulate(platoon.load_scenario(f))
+    s = platoon.metrics.summary(traj)
+    assert s.stuck and 0 in s.stuck_robots
+    assert not s.order_settled and s.converged_at is None
+    assert s.stalls + s.waits > 0
+    goals = traj.events["t"][traj.events["names"] == "goal"]
+    assert s.barrier_frozen == pytest.approx(traj.t[-1] - goals.max()) and s.barrier_frozen > 50
+    assert s.w_rate == pytest.approx(0.0, abs=1e-3) and s.planner_w_rate == pytest.approx(0.0)
+    text = str(s)
+    assert "settled" not in text and "frozen, robots stuck" in text
+    assert "converged           no: robots stuck" in text
+    assert "barrier frozen for the last" in text and "stalls" in text and "waits" in text
+    assert "+0.0000 rad/s along the path" in text
+
+
+def test_robot_runs_measure_the_rate_of_w_from_the_robots():
+    # The goal barrier paces the platoon: w* advances s dt per round, not s per second.
+    traj = platoon.simulate(platoon.load_scenario("reference-robots-3"))
+    s = platoon.metrics.summary(traj)
+    assert not s.stuck and s.stuck_robots == () and s.order_settled
+    assert s.w_rate == pytest.approx(_robots_rate(traj), abs=2e-3)
+    assert -0.5 < s.w_rate < -0.05  # well short of s = -1 rad/s
+    assert s.planner_w_rate == pytest.approx(s.w_rate, abs=0.02)
+    assert s.barrier_frozen < 2 and s.stalls == 0
+    assert "settled" in str(s) and "stuck" not in str(s)
+
+
+def test_waits_for_obstacles_are_counted(reference_dir, tmp_path):
+    # The reference's weakness (see test_robots): robot 0 stops for robot 1 again and again.
+    f = tmp_path / "simple.toml"
+    f.write_text(
+        f'name = "simple"\nsteps = 4000\ndt = 0.1\nrecord_every = 20\n'
+        f'[path]\ntype = "circle"\nradius = 1.6\n[control]\nspeed = 1.0\n'
+        f"[spacing]\nd_opt_deg = 30\nr_deg = 15\nr_top_deg = 5\n[robots]\nw = [0.5, 1.0]\n"
+        f'[world]\nstage = "{reference_dir / "simple.world"}"\n'
+    )
+    traj = platoon.simulate(platoon.load_scenario(f))
+    s = platoon.metrics.summary(traj)
+    names = list(traj.events["names"])
+    assert s.waits == names.count("obstacle") > 50
+    assert 0 < s.wait_time < 2 * float(traj.t[-1])
+
+
+def _scaled(traj, factor):
+    return dataclasses.replace(traj, x=traj.x * factor, path_error=traj.path_error * factor)
+
+
+@pytest.mark.parametrize(("name", "factor"), [("reference-circle-3", 1e306), ("knot-3d", 1e305)])
+def test_huge_but_finite_runs_are_diverged_without_overflow(name, factor):
+    # An Euler run that explodes can stay finite (x reaching 3e301 with k = 30): the summary
+    # squared it (np.linalg.norm) into inf with overflow warnings, and said nothing of it.
+    # RuntimeWarnings are errors in this suite (pyproject.toml).
+    traj = _scaled(platoon.simulate(platoon.load_scenario(name), steps=300), factor)
+    assert np.isfinite(traj.path_error).all() and np.abs(traj.x).max() > 1e300
+    s = platoon.metrics.summary(traj)
+    worst = max(math.hypot(*v) for v in traj.path_error[-1])
+    assert s.final_path_error == pytest.approx(worst, rel=1e-12) and math.isfinite(worst)
+    assert s.diverged and not s.order_settled and s.converged_at is None
+    text = str(s)
+    assert "DIVERGED (> 1e+06 m)" in text and "settled" not in text
+    assert "converged           no: the run diverged" in text
+
+
+def test_safe_norm():
+    from platoon.metrics import norm
+
+    v = np.array([[3.0, 4.0, 12.0], [1e300, 1e300, 0.0], [0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(norm(v), [13.0, math.sqrt(2) * 1e300, 0.0], rtol=1e-15)
+    np.testing.assert_allclose(norm(v[:, :2]), [5.0, math.sqrt(2) * 1e300, 0.0], rtol=1e-15)
+    assert not platoon.metrics.summary(platoon.simulate(platoon.load_scenario("knot-3d"))).diverged

@@ -67,9 +67,38 @@ def circular_order(w: np.ndarray, period: float | None) -> np.ndarray:
     return np.take_along_axis(order, idx, axis=1)
 
 
+#: A run whose largest path error at the end is over this (m), or not finite, diverged.
+DIVERGED_PATH_ERROR = 1e6
+#: A robot that moved less than this (m) over the tail of a run that should move is stuck.
+STUCK_DISTANCE = 0.01
+#: Points per period (closed paths) on which robots' positions are projected.
+PROJECTION_SAMPLES = 4096
+
+
+def norm(v: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Euclidean norm along ``axis`` without overflow: finite for any finite vector whose norm
+    is below the largest float (``np.linalg.norm`` squares, so 1e155 and up became inf)."""
+    v = np.moveaxis(np.asarray(v, dtype=np.float64), axis, -1)
+    out = np.abs(v[..., 0])
+    for j in range(1, v.shape[-1]):
+        out = np.hypot(out, v[..., j])
+    return out
+
+
 @dataclass(frozen=True)
 class Summary:
-    """What a run achieved; distances in m, angles in rad, times in s."""
+    """What a run achieved; distances in m, angles in rad, times in s.
+
+    ``diverged``: the path error at the end is over :data:`DIVERGED_PATH_ERROR` or not
+    finite. Robot runs only: ``stalls`` (moves refused because they would start an overlap),
+    ``waits`` (stops for an obstacle the laser saw) and ``wait_time`` (robot-seconds stopped for
+    them), ``barrier_frozen`` (goal barrier: s from the last goal round to the end; the
+    planner's w moves only at goal rounds), ``stuck_robots`` (robots that moved less than
+    :data:`STUCK_DISTANCE` over the tail) and ``stuck`` (some robot is stuck, or the barrier
+    did not move during the tail); ``w_rate`` is then measured from the robots' poses projected
+    on the path, and ``planner_w_rate`` from the planner's w. A stuck or diverged run is neither
+    settled nor converged.
+    """
 
     robots: int
     steps: int
@@ -87,6 +116,14 @@ class Summary:
     tolerance_path: float
     tolerance_gap: float
     complete: bool
+    diverged: bool = False
+    stalls: int = 0
+    waits: int = 0
+    wait_time: float = 0.0
+    barrier_frozen: float | None = None
+    stuck_robots: tuple[int, ...] = ()
+    stuck: bool = False
+    planner_w_rate: float | None = None
 
     def as_dict(self) -> dict[str, object]:
         """The figures as a plain dict."""
@@ -105,21 +142,56 @@ class Summary:
             if len(self.final_order) <= 12
             else f"{len(self.final_order)} robots, starting {self.final_order[0]}"
         )
-        conv = (
-            f"{self.converged_at:.2f} s" if self.converged_at is not None else "not within the run"
-        )
+        if self.diverged:
+            conv = "no: the run diverged"
+        elif self.stuck:
+            conv = "no: robots stuck"
+        elif self.converged_at is not None:
+            conv = f"{self.converged_at:.2f} s"
+        else:
+            conv = "not within the run"
+        if self.order_settled:
+            state = "settled"
+        elif self.diverged:
+            state = "diverged"
+        elif self.stuck:
+            state = "frozen, robots stuck"
+        else:
+            state = "still changing"
         lines = [
             f"robots              {self.robots}",
             f"steps               {self.steps} ({self.duration:.2f} s)"
             + ("" if self.complete else "  [interrupted]"),
-            f"path error          final {self.final_path_error:.3e} m, tail max {self.tail_path_error:.3e} m",
+            f"path error          final {self.final_path_error:.3e} m, tail max {self.tail_path_error:.3e} m"
+            + (f"  DIVERGED (> {DIVERGED_PATH_ERROR:g} m)" if self.diverged else ""),
             f"neighbour gaps      {gaps} deg (d_opt {np.degrees(self.d_opt):.3f} deg, "
             f"max error {np.degrees(self.max_gap_error):.3e} deg)",
-            f"order               {'settled' if self.order_settled else 'still changing'}: {order}",
+            f"order               {state}: {order}",
             f"converged           {conv} (path < {self.tolerance_path:g} m, gaps within "
             f"{np.degrees(self.tolerance_gap):g} deg)",
-            f"rate of w           {self.w_rate:+.4f} rad/s (target s = {self.speed:+.4f})",
         ]
+        if self.planner_w_rate is None:
+            lines.append(
+                f"rate of w           {self.w_rate:+.4f} rad/s (target s = {self.speed:+.4f})"
+            )
+        else:
+            lines.append(
+                f"rate of w           {self.w_rate:+.4f} rad/s along the path, from the robots' "
+                f"poses (planner's w {self.planner_w_rate:+.4f}; target s = {self.speed:+.4f} "
+                "per second of planner time)"
+            )
+            frozen = (
+                f"; barrier frozen for the last {self.barrier_frozen:.2f} s"
+                if self.barrier_frozen is not None
+                else ""
+            )
+            lines.append(
+                f"stops               {self.stalls} stalls, {self.waits} waits for obstacles "
+                f"({self.wait_time:.2f} robot-s){frozen}"
+            )
+            if self.stuck:
+                who = ", ".join(map(str, self.stuck_robots)) or "none moving"
+                lines.append(f"stuck               yes: robots {who} did not move over the tail")
         return "\n".join(lines)
 
 
@@ -129,14 +201,24 @@ def summary(
     """Figures of ``traj``: path error (final, max over the last ``tail`` fraction of rows),
     neighbour gaps vs d_opt, whether the order stayed fixed over the tail, the first time from
     which path error < ``tol_path`` and every gap is within ``tol_gap`` (default 2% of d_opt)
-    of d_opt until the end, and the mean rate of w over the tail against s."""
+    of d_opt until the end, and the mean rate of w over the tail against s. Robot runs add
+    stalls, waits, the barrier's frozen time and stuck robots (see :class:`Summary`).
+
+    Huge values (a run that blew up but stayed finite) give huge figures, never overflow
+    warnings: a diverged run's errors can pass 1e300.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _summary(traj, tail, tol_path, tol_gap)
+
+
+def _summary(traj: Trajectory, tail: float, tol_path: float, tol_gap: float | None) -> Summary:
     sc = traj.scenario
     d_opt = sc.spacing.d_opt
     tol_gap = 0.02 * d_opt if tol_gap is None else tol_gap
     period = traj.period
     rows = len(traj)
     first_tail = min(rows - 1, int(rows * (1 - tail)))
-    err = np.linalg.norm(traj.path_error, axis=2).max(axis=1)  # (S,)
+    err = norm(traj.path_error, axis=2).max(axis=1)  # (S,)
     gaps = sorted_gaps(traj.w, period)  # (S, N-1)
     gap_err = np.abs(gaps - d_opt).max(axis=1) if gaps.shape[1] else np.zeros(rows)
     ok = (err < tol_path) & (gap_err < tol_gap)
@@ -150,24 +232,27 @@ def summary(
         settled = bool(np.all(order[first_tail:] == order[-1]))
     else:
         # Who follows whom, which does not depend on where the listing starts.
-        tail = np.argsort(traj.w[first_tail:], axis=1, kind="stable")
-        succ = np.empty_like(tail)
-        np.put_along_axis(succ, tail, np.roll(tail, -1, axis=1), axis=1)
+        tail_order = np.argsort(traj.w[first_tail:], axis=1, kind="stable")
+        succ = np.empty_like(tail_order)
+        np.put_along_axis(succ, tail_order, np.roll(tail_order, -1, axis=1), axis=1)
         settled = bool(np.all(succ == succ[-1]))
     span = traj.t[-1] - traj.t[first_tail]
-    if span > 0:
-        # Relative to the target, which moves at s exactly: w - w* changes slowly, so unwrapping
-        # it works even when rows are recorded far apart.
-        rel = traj.w[first_tail:] - traj.w_star[first_tail:, None]
-        rel = np.unwrap(rel, axis=0, period=period) if period is not None else rel
-        w_rate = sc.control.speed + float(np.mean((rel[-1] - rel[0]) / span))
-    else:
-        w_rate = float("nan")
+    w_rate = _planner_w_rate(traj, first_tail, span)
+    final_err = float(err[-1])
+    diverged = not final_err <= DIVERGED_PATH_ERROR
+    robot: dict[str, object] = {}
+    if traj.pose is not None:
+        robot = _robot_figures(traj, first_tail, span)
+        robot["planner_w_rate"] = w_rate
+        w_rate = float(robot.pop("robots_w_rate"))  # type: ignore[arg-type]
+    stuck = bool(robot.get("stuck", False))
+    if diverged or stuck:
+        settled, converged_at = False, None
     return Summary(
         robots=traj.n_robots,
         steps=round(float(traj.t[-1]) / sc.dt),
         duration=float(traj.t[-1]),
-        final_path_error=float(err[-1]),
+        final_path_error=final_err,
         tail_path_error=float(err[first_tail:].max()),
         d_opt=d_opt,
         final_gaps=tuple(float(g) for g in gaps[-1]),
@@ -180,4 +265,93 @@ def summary(
         tolerance_path=tol_path,
         tolerance_gap=tol_gap,
         complete=traj.complete,
+        diverged=diverged,
+        **robot,  # type: ignore[arg-type]
     )
+
+
+def _planner_w_rate(traj: Trajectory, first_tail: int, span: float) -> float:
+    """Mean rate of the (planner's) w over the tail, rad/s.
+
+    Measured relative to the target w*: w - w* changes slowly, so unwrapping it works even when
+    rows are recorded far apart; w*'s own advance is s per second for point robots (exactly) and
+    is unwrapped row by row in robot runs, where it moves only at goal rounds.
+    """
+    if span <= 0:
+        return float("nan")
+    period = traj.period
+    rel = traj.w[first_tail:] - traj.w_star[first_tail:, None]
+    rel = np.unwrap(rel, axis=0, period=period) if period is not None else rel
+    if traj.pose is None:
+        target = traj.scenario.control.speed
+    else:
+        ws = traj.w_star[first_tail:]
+        ws = np.unwrap(ws, period=period) if period is not None else ws
+        target = float(ws[-1] - ws[0]) / span
+    return target + float(np.mean((rel[-1] - rel[0]) / span))
+
+
+def path_coordinate(traj: Trajectory, xy: np.ndarray) -> np.ndarray:
+    """The w of the point of the path nearest to each of ``xy`` (..., 2), sampled at
+    :data:`PROJECTION_SAMPLES` points per period (closed paths) or over the w the planner
+    visited plus a margin (open paths)."""
+    path = traj.scenario.path
+    period = traj.period
+    if period is not None:
+        w = np.linspace(-period / 2, period / 2, PROJECTION_SAMPLES, endpoint=False)
+    else:
+        finite = traj.w[np.isfinite(traj.w)]
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
+        margin = 0.5 * (hi - lo) + 1.0
+        w = np.linspace(lo - margin, hi + margin, PROJECTION_SAMPLES)
+    f = path.eval(w)[0][:, :2]
+    pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    out = np.empty(len(pts))
+    step = max(1, 2_000_000 // len(w))
+    for k in range(0, len(pts), step):
+        p = pts[k : k + step]
+        d = (p[:, None, 0] - f[None, :, 0]) ** 2 + (p[:, None, 1] - f[None, :, 1]) ** 2
+        out[k : k + step] = w[np.argmin(d, axis=1)]
+    return out.reshape(np.shape(xy)[:-1])
+
+
+def _robot_figures(traj: Trajectory, first_tail: int, span: float) -> dict[str, object]:
+    """Stalls, waits, the barrier's frozen time and stuck robots of a robot run, and the rate
+    of w from the robots' poses projected on the path."""
+    ev = traj.events or {}
+    names = np.asarray(ev.get("names", ()), dtype=str)
+    t_ev = np.asarray(ev.get("t", ()), dtype=np.float64)
+    who = np.asarray(ev.get("robot", ()), dtype=np.int64)
+    end = float(traj.t[-1])
+    # Robot-seconds stopped for obstacles: from each "obstacle" to that robot's next "resumed"
+    # (or the end of the run).
+    wait_time, since = 0.0, {}
+    for t, i, kind in zip(t_ev, who, names, strict=True):
+        if kind == "obstacle":
+            since.setdefault(int(i), float(t))
+        elif kind == "resumed" and int(i) in since:
+            wait_time += float(t) - since.pop(int(i))
+    wait_time += sum(end - t for t in since.values())
+    goals = t_ev[names == "goal"]
+    barrier_frozen = end - float(goals.max()) if goals.size else None
+    xy = traj.pose[first_tail:, :, :2]
+    moved = norm(np.diff(xy, axis=0), axis=2).sum(axis=0) if len(xy) > 1 else np.zeros(xy.shape[1])
+    moving = traj.scenario.control.speed != 0 and span > 0
+    stuck_robots = tuple(int(i) for i in np.nonzero(moved < STUCK_DISTANCE)[0]) if moving else ()
+    frozen = moving and barrier_frozen is not None and barrier_frozen > span
+    if span > 0:
+        proj = path_coordinate(traj, xy)
+        period = traj.period
+        proj = np.unwrap(proj, axis=0, period=period) if period is not None else proj
+        rate = float(np.mean((proj[-1] - proj[0]) / span))
+    else:
+        rate = float("nan")
+    return {
+        "stalls": int(np.count_nonzero(names == "stall")),
+        "waits": int(np.count_nonzero(names == "obstacle")),
+        "wait_time": wait_time,
+        "barrier_frozen": barrier_frozen,
+        "stuck_robots": stuck_robots,
+        "stuck": bool(stuck_robots) or frozen,
+        "robots_w_rate": rate,
+    }
