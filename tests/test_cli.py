@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import resource
 import shutil
@@ -209,14 +210,14 @@ def test_a_write_that_fails_is_one_line_after_the_run(tmp_path):
     # A file size limit (RLIMIT_FSIZE: writes past it fail with EFBIG) stands in for a disk
     # that fills during the run: the room check passes, the npz cannot be written.
     out = tmp_path / "out"
+    args = ("--no-plots", "--out", str(out))
     limit = 1 << 20
 
     def small_files() -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
     proc = subprocess.run(
-        [sys.executable, "-m", "platoon.cli", "run", "circle-11", "--steps", "20000"]
-        + ["--no-plots", "--out", str(out)],
+        [sys.executable, "-m", "platoon.cli", *("run", "circle-11", "--steps", "20000"), *args],
         capture_output=True,
         text=True,
         timeout=120,
@@ -228,3 +229,35 @@ def test_a_write_that_fails_is_one_line_after_the_run(tmp_path):
         f"platoon: run failed: cannot write {out}/trajectory.npz: [Errno 27] File too large"
     )
     assert sorted(p.name for p in out.iterdir()) == []  # no half-written trajectory.npz.part
+
+
+def _unstable(tmp_path, steps: int):
+    f = tmp_path / "k30.toml"
+    sc = platoon.load_scenario("reference-circle-3")
+    f.write_text(sc.with_(control=dataclasses.replace(sc.control, k=30.0), steps=steps).to_toml())
+    return f
+
+
+def test_a_diverged_run_is_saved_and_exits_1(tmp_path):
+    # k = 30 with Euler: the path error doubles every step, 2.3e6 m after 18 (still under the
+    # core's own limit, 10^6 times the start's scale). This exited 0 with figures.
+    out = tmp_path / "out"
+    proc = _run("run", str(_unstable(tmp_path, 18)), "--out", str(out))
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr and "overflow" not in proc.stderr
+    assert proc.stderr.splitlines()[-1] == (
+        "platoon: run diverged: the path error is 2.280e+06 m at the end (over 1e+06 m); "
+        f"saved to {out}"
+    )
+    assert "DIVERGED" in proc.stdout and "settled" not in proc.stdout
+    assert {"trajectory.npz", "robot0.csv", "paths.png"} <= {p.name for p in out.iterdir()}
+    assert len(platoon.load_trajectory(out)) == 19
+
+
+def test_a_run_that_blows_up_exits_1_without_overflow_warnings(tmp_path):
+    # The reported run: x reaches 3e301 and stays finite. Either the core stops it (a
+    # SimulationError: "state diverged by step ...") or the summary finds it diverged.
+    proc = _run("run", str(_unstable(tmp_path, 999)), "--out", str(tmp_path / "out"))
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr and "overflow" not in proc.stderr
+    assert "diverged" in proc.stderr.splitlines()[-1]

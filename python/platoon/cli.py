@@ -15,7 +15,7 @@ from pathlib import Path
 from . import _core
 from .config import Scenario, builtin_scenarios, load_scenario
 from .errors import ConfigError, PlatoonError, SimulationError, SimulationInterrupted
-from .metrics import summary
+from .metrics import DIVERGED_PATH_ERROR, summary
 from .trajectory import Trajectory, load_trajectory
 
 DEFAULT_SCENARIO = "reference-circle-3"
@@ -153,10 +153,18 @@ def _run(args: argparse.Namespace) -> int:
         from .plot import save_figures
 
         written += save_figures(traj, out)
-    print(summary(traj))
+    figures = summary(traj)
+    print(figures)
     print(f"simulated in {elapsed:.3f} s; wrote {len(written)} files to {out}:")
     for p in written:
         print(f"  {p.name}")
+    if figures.diverged:
+        print(
+            f"platoon: run diverged: the path error is {figures.final_path_error:.3e} m at the "
+            f"end (over {DIVERGED_PATH_ERROR:g} m); saved to {out}",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
