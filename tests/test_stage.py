@@ -632,6 +632,15 @@ SYNTAX_ERRORS = [
     ('model( bitmap "fake.png" )\n', 1, 15, "not a readable image"),
     ("position( ranger( sensor( samples 0 ) ) )\n", 1, 35, "samples must be >= 1"),
     ("position( ranger( sensor( range [ 5 1 ] ) ) )\n", 1, 33, "range must satisfy"),
+    # numbers in messages as %g: never 309 digits, nor 0.30000000000000004
+    ("position( ranger( sensor( samples -1e308 ) ) )\n", 1, 35, "got -1e+308"),
+    (
+        'unit_length "cm"\nposition( ranger( sensor( range [ 70 35 ] ) ) )\n',
+        2,
+        33,
+        "got [0.7 0.35]",
+    ),
+    ('unit_length "cm"\nmodel( size [ 30 -1e300 1 ] )\n', 2, 13, "got [0.3 -1e+298 0.01]"),
 ]
 
 

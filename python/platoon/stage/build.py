@@ -110,6 +110,11 @@ _POINT_RE = re.compile(r"point\[(\d+)\]\Z")
 _DRIVES = ("diff", "omni", "car")
 
 
+def _g(*values: float) -> str:
+    """Numbers as messages write them, %g: 1e+308, not 309 digits; 0.35, not 0.35000000000000003."""
+    return " ".join(f"{v:g}" for v in values)
+
+
 def _locs(props: dict[str, _Prop]) -> dict[str, str]:
     """Each property's name -> FILE:LINE:COL of its value (the ``where`` of the public types)."""
     return {name: p.value_loc for name, p in props.items()}
@@ -203,7 +208,7 @@ class _Builder:
         L = self.length
         s = self.tup(props, "size", "x y z", default, (L, L, L))
         if min(s) < 0:
-            raise ConfigError(props["size"].bracket.loc, f"size must be >= 0, got {list(s)}")  # type: ignore[union-attr]
+            raise ConfigError(props["size"].bracket.loc, f"size must be >= 0, got [{_g(*s)}]")  # type: ignore[union-attr]
         return StageSize(*s)
 
     def color(self, props: dict[str, _Prop], default: RGBA) -> tuple[str, RGBA]:
@@ -581,7 +586,7 @@ class _Builder:
         where = s.tok.loc
         if samples < 1:
             raise ConfigError(
-                props["samples"].values[0].loc, f"samples must be >= 1, got {samples}"
+                props["samples"].values[0].loc, f"samples must be >= 1, got {samples:g}"
             )
         if fov < 0:
             raise ConfigError(props["fov"].values[0].loc, "fov must be >= 0")
@@ -589,7 +594,7 @@ class _Builder:
             rp = props.get("range")
             raise ConfigError(
                 rp.bracket.loc if rp is not None and rp.bracket is not None else where,
-                f"range must satisfy 0 <= min <= max, max > 0; got [{rmin} {rmax}]",
+                f"range must satisfy 0 <= min <= max, max > 0; got [{_g(rmin, rmax)}]",
             )
         mount = _compose(base, spose._replace(z=spose.z + ssize.z / 2))
         return StageLaser(
