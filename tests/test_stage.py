@@ -632,6 +632,7 @@ SYNTAX_ERRORS = [
     ('model( bitmap "fake.png" )\n', 1, 15, "not a readable image"),
     ("position( ranger( sensor( samples 0 ) ) )\n", 1, 35, "samples must be >= 1"),
     ("position( ranger( sensor( range [ 5 1 ] ) ) )\n", 1, 33, "range must satisfy"),
+    ("model( block( points 1e9 ) )\n", 1, 22, "at most 100,000 points, got 1e+09"),
     # numbers in messages as %g: never 309 digits, nor 0.30000000000000004
     ("position( ranger( sensor( samples -1e308 ) ) )\n", 1, 35, "got -1e+308"),
     (

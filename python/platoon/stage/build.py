@@ -108,6 +108,7 @@ _STAGE3_RANGER = re.compile(r"(ssize|sview|spose|scount|view)(\[\d+\])?\Z")
 _BLOCK_PROPS = frozenset({"points", "z", "color"})
 _POINT_RE = re.compile(r"point\[(\d+)\]\Z")
 _DRIVES = ("diff", "omni", "car")
+_MAX_POINTS = 100_000  # per block; each one a point[i] line of the world file
 
 
 def _g(*values: float) -> str:
@@ -304,6 +305,11 @@ class _Builder:
                 continue
             self.check_props(b, _BLOCK_PROPS, "block", _POINT_RE)
             npts = self.int_(b.props, "points", 0)
+            if npts > _MAX_POINTS:  # each missing point[i] is (0, 0): a typo would never end
+                raise ConfigError(
+                    b.props["points"].value_loc,
+                    f"a block takes at most {_MAX_POINTS:,} points, got {npts:g}",
+                )
             pts: list[tuple[float, float]] = []
             for i in range(npts):
                 key = f"point[{i}]"
