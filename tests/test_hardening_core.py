@@ -144,9 +144,11 @@ def test_recording_more_than_memory_is_a_config_error_naming_steps():
 def test_a_run_that_explodes_but_stays_finite_is_a_simulation_error():
     sc = platoon.load_scenario("reference-circle-3")
     sc = sc.with_(control=platoon.Control(k=30.0, speed=1.0, kw=1.0, D=1.0))
-    with pytest.warns(platoon.PlatoonWarning, match="Euler is unstable"):
-        with pytest.raises(SimulationError, match="diverged"):
-            platoon.simulate(sc)  # the published 999 steps: x reached 3e301 and exited 0
+    with (
+        pytest.warns(platoon.PlatoonWarning, match="Euler is unstable"),
+        pytest.raises(SimulationError, match="diverged"),
+    ):
+        platoon.simulate(sc)  # the published 999 steps: x reached 3e301 and exited 0
 
 
 # --------------------------------------------------------------------------- fork safety
@@ -184,7 +186,7 @@ def test_a_bare_fork_after_a_parallel_run_runs_in_parallel_too():
         try:
             ok = np.array_equal(_big_run(None), expected) and np.array_equal(_big_run(2), expected)
         finally:
-            os._exit(0 if ok else 1)  # noqa: B012
+            os._exit(0 if ok else 1)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         done, status = os.waitpid(pid, os.WNOHANG)
