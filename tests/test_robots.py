@@ -80,8 +80,8 @@ stage = "{reference_dir / "simulationWorld.world"}"
     sc = platoon.load_scenario(f)
     np.testing.assert_array_equal(sc.initial_state[0], [[-2, -2], [-3.5, 4], [2, 3.75]])
     mode = sc.robot_mode
-    assert mode.theta == (0.0, 0.0, 0.0)
-    assert mode.body == {"type": "box", "size": [0.15, 0.15]}
+    assert mode.robot.theta == (0.0, 0.0, 0.0)
+    assert mode.robot.body == platoon.Body(type="box", size=(0.15, 0.15))
     assert mode.laser.samples == 1081 and mode.laser.fov == pytest.approx(math.pi)
     assert mode.laser.range_max == 30
     traj = platoon.simulate(sc)
@@ -103,7 +103,10 @@ def test_field_mode_converges_sooner_with_fewer_collisions():
     base = platoon.load_scenario("reference-robots-3").with_(steps=3000, record_every=1)
     base = base.with_(control=platoon.Control(k=3.0, speed=-0.2, kw=1.0, D=1.0))
     goal = platoon.simulate(base)
-    field_mode = platoon.RobotMode(controller="field", mode="continuous")
+    field_mode = platoon.RobotMode(
+        robot=platoon.Robot(controller="field"),
+        orchestration=platoon.Orchestration(mode="continuous"),
+    )
     field = platoon.simulate(base.with_(robot_mode=field_mode))
     t_goal, t_field = _first_on_circle(goal, 1.8, 0.1), _first_on_circle(field, 1.8, 0.1)
     collisions = [list(tr.events["names"]).count("collision") for tr in (goal, field)]
@@ -155,12 +158,14 @@ def test_a_cave_floorplan_world_builds_and_runs(reference_dir, tmp_path):
     data["world"] = {"stage": str(cave)}
     data["robot"]["controller"] = "turn_then_go"
     data["laser"]["record_scan_every"] = 10
-    world = platoon.Scenario.from_dict(data)
-    boxes = [o for o in world.robot_mode.obstacles if o["type"] == "box"]
+    cave_world = platoon.World(stage=str(cave))
+    boxes = [o for o in cave_world.all_obstacles if isinstance(o, platoon.BoxObstacle)]
     assert len(boxes) == 243  # the cave's dark pixels as merged boxes (see test_stage)
     # The reference robots at (-2, -2), (-3.5, 4), (2, 3.75) are in free space in the cave?
-    core = platoon._core.World(list(world.robot_mode.obstacles), [], np.zeros((0, 3)))
-    free = [core.point_is_free(x, y) for x, y in world.initial_state[0]]
+    core = platoon._core.World(
+        [o.to_dict() for o in cave_world.all_obstacles], [], np.zeros((0, 3))
+    )
+    free = [core.point_is_free(x, y) for x, y in data["robots"]["x"]]
     if not all(free):
         # Put them where the cave is free, near the circle, to run.
         rng = np.random.default_rng(5)
@@ -171,7 +176,8 @@ def test_a_cave_floorplan_world_builds_and_runs(reference_dir, tmp_path):
             if all(core.point_is_free(x + dx, y + dy) for dx in (-0.2, 0.2) for dy in (-0.2, 0.2)):
                 spots.append([x, y])
         data["robots"]["x"] = spots
-        world = platoon.Scenario.from_dict(data)
+    world = platoon.Scenario.from_dict(data)
+    assert world.robot_mode.obstacles == cave_world.all_obstacles
     traj = platoon.simulate(world.with_(steps=300))
     assert traj.scan.shape[1:] == (3, 1081) and traj.scan.dtype == np.float32
     assert traj.scan.min() >= 0 and traj.scan.max() <= 30
@@ -212,7 +218,7 @@ stage = "{reference_dir / "simple.world"}"
     np.testing.assert_array_equal(sc.initial_state[0], [[-6, -6], [-5, -5]])
     # The 0.5 m block at (4, 4) is an obstacle; the four goal markers are not.
     (block,) = sc.robot_mode.obstacles
-    pts = np.array(block["points"])
+    pts = np.array(block.points)
     np.testing.assert_allclose(pts.min(axis=0), [3.75, 3.75], atol=1e-12)
     np.testing.assert_allclose(pts.max(axis=0), [4.25, 4.25], atol=1e-12)
     traj = platoon.simulate(sc)
@@ -223,8 +229,9 @@ stage = "{reference_dir / "simple.world"}"
     assert not _on_circle(traj, 1.6, 0.1)
     # Following the field instead (no stops), both reach the circle, in order.
     field = platoon.simulate(sc.with_(robot_mode=platoon.RobotMode(
-        controller="field", mode="continuous", obstacles=sc.robot_mode.obstacles,
-        theta=sc.robot_mode.theta,
+        robot=platoon.Robot(controller="field", theta=sc.robot_mode.robot.theta),
+        orchestration=platoon.Orchestration(mode="continuous"),
+        world=platoon.World(obstacles=sc.robot_mode.obstacles),
     ), control=platoon.Control(speed=0.2)))  # fmt: skip
     assert _on_circle(field, 1.6, 0.1)
     assert platoon.metrics.summary(field).order_settled
@@ -240,21 +247,23 @@ def test_robot_model_and_stage_interval(reference_dir):
     del data["robot"]["control_period"]
     data["world"] = {"stage": str(reference_dir / "simulationWorld.world")}
     sc = platoon.Scenario.from_dict(data)
-    assert sc.robot_mode.control_period == pytest.approx(0.1)  # the world's interval_sim 100 ms
+    assert sc.robot_mode.robot.control_period == pytest.approx(0.1)  # the world's interval_sim 100 ms
 
 
 def test_odometry_drift_is_seeded():
     base = platoon.load_scenario("reference-robots-3").with_(steps=600, record_every=1)
-    noisy = dataclasses.replace(
-        base.robot_mode, odometry={"std_v": 0.05, "std_omega": 0.05, "seed": 3}
-    )
+    def with_odometry(mode, **odometry):
+        robot = dataclasses.replace(mode.robot, odometry=platoon.Odometry(**odometry))
+        return dataclasses.replace(mode, robot=robot)
+
+    noisy = with_odometry(base.robot_mode, std_v=0.05, std_omega=0.05, seed=3)
     a = platoon.simulate(base.with_(robot_mode=noisy))
     b = platoon.simulate(base.with_(robot_mode=noisy))
     clean = platoon.simulate(base)
     np.testing.assert_array_equal(a.pose, b.pose)  # same seed, same drift
     drift = np.abs(a.pose[:, :, :2] - clean.pose[:, :, :2]).max()
     assert 1e-3 < drift < 1.0  # the controllers steer on a drifting estimate
-    other = dataclasses.replace(noisy, odometry={"std_v": 0.05, "std_omega": 0.05, "seed": 4})
+    other = with_odometry(noisy, std_v=0.05, std_omega=0.05, seed=4)
     assert not np.array_equal(platoon.simulate(base.with_(robot_mode=other)).pose, a.pose)
 
 

@@ -13,16 +13,19 @@ class ConfigError(PlatoonError, ValueError):
     """A scenario, file or argument that is not valid; ``field`` names the culprit.
 
     ``field`` is dotted as in scenario files (``control.k``, ``path.radius``) or, for files, the
-    file and position (``world.toml:3:7``).
+    file and position (``world.toml:3:7``). ``origin``, when set, is where the value came from
+    if not from the scenario file itself (``simple.world:12:5``, a Stage world's property).
     """
 
-    def __init__(self, field: str, message: str, *args: Any) -> None:
+    def __init__(self, field: str, message: str, *args: Any, origin: str | None = None) -> None:
         super().__init__(field, message, *args)
         self.field = field
         self.message = message
+        self.origin = origin
 
     def __str__(self) -> str:
-        return f"{self.field}: {self.message}"
+        where = f" (from {self.origin})" if self.origin else ""
+        return f"{self.field}{where}: {self.message}"
 
 
 class SimulationError(PlatoonError, RuntimeError):

@@ -8,6 +8,7 @@ row always kept) and runs with many robots show at most :data:`MAX_ROBOT_LINES` 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -23,7 +24,7 @@ from matplotlib.gridspec import GridSpec
 from matplotlib.lines import Line2D
 
 from .metrics import nearest_gap
-from .trajectory import Trajectory
+from .trajectory import Trajectory, atomic_write, write_error
 
 #: Most points drawn per line; longer runs are thinned with a uniform stride.
 MAX_POINTS = 5000
@@ -77,6 +78,31 @@ def _colors(n: int) -> list[Any]:
     return [cmap(i / (n - 1)) for i in range(n)]
 
 
+def _quiet_overflow(make: Callable[..., Figure]) -> Callable[..., Figure]:
+    """Builds the figure with numpy's floating-point warnings off: the huge but finite values
+    of a run that blew up make matplotlib's scaling arithmetic overflow, harmlessly."""
+
+    @functools.wraps(make)
+    def quiet(*args: Any, **kwargs: Any) -> Figure:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return make(*args, **kwargs)
+
+    return quiet
+
+
+#: Coordinates are drawn clipped to +-this (m): near 1e308 matplotlib's axis margins overflow,
+#: and 3-D projections turn singular past about 1e150; a run this far out has no shape left.
+PLOT_LIMIT = 1e100
+
+
+def _shown(a: np.ndarray) -> np.ndarray:
+    """``a`` as drawn: clipped to +-:data:`PLOT_LIMIT` (a copy only where it is exceeded)."""
+    with np.errstate(invalid="ignore"):
+        if np.nanmax(np.abs(a), initial=0.0) <= PLOT_LIMIT:
+            return a
+    return np.clip(a, -PLOT_LIMIT, PLOT_LIMIT)
+
+
 def _new_figure(figsize: tuple[float, float]) -> Figure:
     fig = Figure(figsize=figsize)
     FigureCanvasAgg(fig)
@@ -90,6 +116,8 @@ def _title(traj: Trajectory, what: str, shown: int | None = None, lines: bool = 
         notes.append(f"{'lines of ' if lines else ''}{shown} of {traj.n_robots} robots shown")
     if not traj.complete:
         notes.append("interrupted run")
+    if np.nanmax(np.abs(traj.x[-1]), initial=0.0) > PLOT_LIMIT:
+        notes.append(f"diverged: drawn within {PLOT_LIMIT:g} m")
     return title + (f" ({'; '.join(notes)})" if notes else "")
 
 
@@ -152,6 +180,7 @@ def _desired_path(traj: Trajectory) -> np.ndarray:
 # --------------------------------------------------------------------------- figures
 
 
+@_quiet_overflow
 def paths_figure(traj: Trajectory) -> Figure:
     """The robots' paths (start: open circle, end: filled dot) over the dashed desired path;
     3-D axes for a 3-D path."""
@@ -165,11 +194,12 @@ def paths_figure(traj: Trajectory) -> Figure:
 
     f = _desired_path(traj)
     for i in robots:
-        ax.plot(*traj.x[rows, i, :].T, color=colors[i], linewidth=1.0, label=_robot_label(traj, i))
+        ax.plot(*_shown(traj.x[rows, i, :]).T, color=colors[i], linewidth=1.0,
+                label=_robot_label(traj, i))  # fmt: skip
     # Drawn after (over) the robots' lines so that it stays visible once they have converged.
     ax.plot(*f.T, color="black", linestyle="--", linewidth=1.0, label="desired path", zorder=2.5)
     # Start and end of every robot (all of them, even when only a subset's lines are drawn).
-    start, end = traj.x[0], traj.x[-1]
+    start, end = _shown(traj.x[0]), _shown(traj.x[-1])
     size = 36 if n <= MAX_ROBOT_LINES else 10
     ax.scatter(*start.T, facecolors="none", edgecolors=colors, marker="o", s=size, zorder=3)
     ax.scatter(*end.T, c=colors, marker="o", s=size, edgecolors="black", linewidths=0.4, zorder=4)
@@ -208,6 +238,7 @@ def paths_figure(traj: Trajectory) -> Figure:
     )
 
 
+@_quiet_overflow
 def repulsion_figure(traj: Trajectory) -> Figure:
     """The repulsion term Kw D mu_i of each robot over time."""
     n = traj.n_robots
@@ -226,6 +257,7 @@ def repulsion_figure(traj: Trajectory) -> Figure:
     return _finish(fig, traj, "repulsion", len(robots), ax, colorbar_axes=ax)
 
 
+@_quiet_overflow
 def gaps_figure(traj: Trajectory) -> Figure:
     """Each robot's distance in w to its nearest neighbour over time, in degrees, against
     d_opt (dashed) and the neighbourhood radius R (dotted)."""
@@ -241,7 +273,7 @@ def gaps_figure(traj: Trajectory) -> Figure:
     rows = thin_rows(len(traj))
     robots = pick_robots(n)
     t = traj.t[rows]
-    gaps = np.degrees(nearest_gap(traj.w[rows], traj.period)[:, robots])
+    gaps = _shown(np.degrees(nearest_gap(traj.w[rows], traj.period)[:, robots]))
     for k, i in enumerate(robots):
         ax.plot(t, gaps[:, k], color=colors[i], linewidth=1.0, label=_robot_label(traj, i))
     sp = traj.scenario.spacing
@@ -254,6 +286,7 @@ def gaps_figure(traj: Trajectory) -> Figure:
     return _finish(fig, traj, "nearest-neighbour gaps", len(robots), ax, colorbar_axes=ax)
 
 
+@_quiet_overflow
 def path_error_figure(traj: Trajectory) -> Figure:
     """The path error x - f(w) per axis over time: one subplot per axis, shared time axis."""
     n, dim = traj.n_robots, traj.dim
@@ -274,7 +307,7 @@ def path_error_figure(traj: Trajectory) -> Figure:
     t = traj.t[rows]
     for j, ax in enumerate(axes):
         for i in robots:
-            ax.plot(t, traj.path_error[rows, i, j], color=colors[i], linewidth=1.0,
+            ax.plot(t, _shown(traj.path_error[rows, i, j]), color=colors[i], linewidth=1.0,
                     label=_robot_label(traj, i) if j == 0 else None)  # fmt: skip
         ax.set_ylabel(f"error in {_AXIS_NAMES[j]} [m]")
         ax.grid(True, alpha=0.3)
@@ -297,7 +330,7 @@ def _obstacle_patches(ax: Axes, obstacles: Sequence[Any]) -> None:
     from matplotlib.patches import Polygon as PolyPatch
 
     style = {"facecolor": "0.55", "edgecolor": "0.25", "linewidth": 0.5, "zorder": 1}
-    for o in obstacles:
+    for o in (ob.to_dict() for ob in obstacles):  # platoon.config.robots.Obstacle objects
         kind = o.get("type")
         if kind == "box":
             (cx, cy), (hx, hy) = o["center"], o["half_extents"]
@@ -319,6 +352,7 @@ def _obstacle_patches(ax: Axes, obstacles: Sequence[Any]) -> None:
             ax.plot(pts[:, 0], pts[:, 1], color="0.25", linewidth=2, zorder=1)
 
 
+@_quiet_overflow
 def world_figure(traj: Trajectory) -> Figure:
     """The world of a robot run: obstacles, the desired path, each robot's path with its start
     and end pose, and a cross where a robot collided."""
@@ -328,12 +362,13 @@ def world_figure(traj: Trajectory) -> Figure:
     _obstacle_patches(ax, mode.obstacles if mode is not None else ())
     path = _desired_path(traj)
     ax.plot(path[:, 0], path[:, 1], "k--", linewidth=1.0, label="desired path", zorder=3)
+    rows = thin_rows(len(traj))
     pose = (
         traj.pose
         if traj.pose is not None
         else np.concatenate([traj.x, np.zeros((*traj.x.shape[:2], 1))], axis=2)
     )
-    rows = thin_rows(len(traj))
+    pose = _shown(pose)
     colors = _colors(traj.n_robots)
     for i in pick_robots(traj.n_robots):
         ax.plot(
@@ -361,6 +396,7 @@ def world_figure(traj: Trajectory) -> Figure:
     return _finish(fig, traj, "world", len(pick_robots(traj.n_robots)), ax, colorbar_axes=ax)
 
 
+@_quiet_overflow
 def scan_figure(traj: Trajectory, row: int = -1) -> Figure:
     """One recorded laser scan of every robot (the last by default), as hit points in the world
     around the robots' poses, over the obstacles."""
@@ -416,9 +452,13 @@ def scan_figure(traj: Trajectory, row: int = -1) -> Figure:
 def save_figures(traj: Trajectory, directory: str | Path) -> list[Path]:
     """Writes ``paths.png``, ``repulsion.png``, ``gaps.png`` and ``path_error.png`` into
     ``directory`` (created if needed), and for robot runs ``world.png`` and (when scans were
-    recorded) ``scan.png``; returns their paths."""
+    recorded) ``scan.png``; returns their paths. A failed write (a full disk) raises
+    :class:`platoon.SimulationError` naming the file and leaves no half file."""
     d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise write_error(d, e) from e
     out = []
     figures = dict(FIGURES)
     if traj.pose is not None:
@@ -429,7 +469,11 @@ def save_figures(traj: Trajectory, directory: str | Path) -> list[Path]:
         fig = make(traj)
         try:
             p = d / f"{name}.png"
-            fig.savefig(p, dpi=DPI)
+            with (
+                np.errstate(over="ignore", invalid="ignore", divide="ignore"),
+                atomic_write(p) as fh,
+            ):
+                fig.savefig(fh, dpi=DPI, format="png")
             out.append(p)
         finally:
             fig.clear()

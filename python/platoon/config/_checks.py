@@ -3,9 +3,11 @@ field (dotted as in the TOML file) and what is allowed."""
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import math
-from collections.abc import Mapping, Sequence
+import re
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import MISSING, fields
 from functools import cached_property
 from typing import Any
@@ -15,61 +17,145 @@ import numpy as np
 from ..errors import ConfigError
 
 
+def _fmt(v: Any) -> str:
+    """A number for a message: short (%g-style) however large, exact when that is short."""
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v))
+    if isinstance(v, (int, np.integer)):
+        s = str(int(v))
+        digits = s.lstrip("-")
+        if len(digits) <= 12:
+            return s
+        if len(digits) < 300:
+            return f"{float(v):.6g}"
+        mantissa = f"{digits[0]}.{digits[1:6]}".rstrip("0").rstrip(".")
+        return f"{'-' if s.startswith('-') else ''}{mantissa}e+{len(digits) - 1}"
+    if isinstance(v, (float, np.floating)):
+        r = repr(float(v))
+        return r if len(r) <= 12 else f"{float(v):.6g}"
+    return repr(v)
+
+
+# Runs of 16 digits or more, shortened in messages: Rust prints floats in full (1e308 as
+# 309 digits), and reprs of lists and tables hold integers as given.
+_LONG_NUMBER = re.compile(r"-?\d{16,}(?:\.\d*)?")
+
+
+def _short_numbers(text: str) -> str:
+    return _LONG_NUMBER.sub(lambda m: _fmt(float(m.group())), text)
+
+
+def _show(value: Any) -> str:
+    """A value for a message: numbers as :func:`_fmt` writes them, anything else as its repr,
+    cut to 60 characters (a 10^4-element list is not echoed whole)."""
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        return _fmt(value)
+    r = _short_numbers(repr(value))
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
 def _suggest(name: str, allowed: Sequence[str]) -> str:
     lowered = {a.lower(): a for a in allowed}
     close = difflib.get_close_matches(name.lower(), list(lowered), n=1, cutoff=0.6)
     return f"; did you mean '{lowered[close[0]]}'?" if close else ""
 
 
-def _number(field_: str, value: Any) -> float:
+def _real(field_: str, value: Any) -> float:
+    """A number of any value (inf and NaN too): for values whose range the core checks."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(field_, f"must be a number, got {value!r}")
-    v = float(value)
+        raise ConfigError(field_, f"must be a number, got {_show(value)}")
+    try:
+        return float(value)
+    except OverflowError:  # an integer past float range
+        raise ConfigError(field_, f"must be a finite number, got {_fmt(value)}") from None
+
+
+def _number(field_: str, value: Any) -> float:
+    v = _real(field_, value)
     if not math.isfinite(v):
-        raise ConfigError(field_, f"must be a finite number, got {v}")
+        raise ConfigError(field_, f"must be a finite number, got {_fmt(v)}")
     return v
 
 
 def _positive(field_: str, value: Any) -> float:
     v = _number(field_, value)
     if v <= 0:
-        raise ConfigError(field_, f"must be > 0, got {v}")
+        raise ConfigError(field_, f"must be > 0, got {_fmt(v)}")
     return v
 
 
 def _non_negative(field_: str, value: Any) -> float:
     v = _number(field_, value)
     if v < 0:
-        raise ConfigError(field_, f"must be >= 0, got {v}")
+        raise ConfigError(field_, f"must be >= 0, got {_fmt(v)}")
     return v
 
 
-def _int(field_: str, value: Any, minimum: int) -> int:
+def _int(field_: str, value: Any, minimum: int, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         else:
-            raise ConfigError(field_, f"must be an integer >= {minimum}, got {value!r}")
+            raise ConfigError(field_, f"must be an integer >= {minimum}, got {_show(value)}")
     if value < minimum:
-        raise ConfigError(field_, f"must be an integer >= {minimum}, got {value}")
+        raise ConfigError(field_, f"must be an integer >= {minimum}, got {_fmt(value)}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(
+            field_, f"must be an integer <= {_fmt(maximum)} ({maximum}), got {_fmt(value)}"
+        )
     return int(value)
+
+
+def _integer(field_: str, value: Any) -> int:
+    """An integer of any value: for counts whose range the core checks."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise ConfigError(field_, f"must be an integer, got {_show(value)}")
+    return int(value)
+
+
+def _bool(field_: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigError(field_, f"must be true or false, got {_show(value)}")
+    return bool(value)
+
+
+def _mapping(field_: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ConfigError(field_, f"must be a table, got {_show(value)}")
+    return dict(value)
 
 
 def _choice(field_: str, value: Any, allowed: Sequence[str]) -> str:
     if not isinstance(value, str) or value not in allowed:
         hint = _suggest(value, allowed) if isinstance(value, str) else ""
         allowed_s = ", ".join(f"'{a}'" for a in allowed)
-        raise ConfigError(field_, f"unknown value {value!r}; allowed: {allowed_s}{hint}")
+        raise ConfigError(field_, f"unknown value {_show(value)}; allowed: {allowed_s}{hint}")
     return value
 
 
-def _vector(field_: str, value: Any, length: int | None = None) -> tuple[float, ...]:
+def _vector(
+    field_: str, value: Any, length: int | None = None, *, finite: bool = True
+) -> tuple[float, ...]:
+    """A list of numbers (``finite``: each one finite; else the core checks their values)."""
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
-        raise ConfigError(field_, f"must be a list of numbers, got {value!r}")
-    out = tuple(_number(f"{field_}[{i}]", v) for i, v in enumerate(value))
+        raise ConfigError(field_, f"must be a list of numbers, got {_show(value)}")
+    num = _number if finite else _real
+    out = tuple(num(f"{field_}[{i}]", v) for i, v in enumerate(value))
     if length is not None and len(out) != length:
         raise ConfigError(field_, f"needs {length} numbers, got {len(out)}")
     return out
+
+
+def _points(field_: str, value: Any) -> tuple[tuple[float, float], ...]:
+    """A list of [x, y] points (their values checked by the core)."""
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ConfigError(field_, f"must be a list of [x, y] points, got {_show(value)}")
+    return tuple(
+        _vector(f"{field_}[{i}]", p, 2, finite=False)  # type: ignore[misc]
+        for i, p in enumerate(value)
+    )
 
 
 def _array(field_: str, value: Any, ndim: int) -> np.ndarray:
@@ -109,8 +195,44 @@ def _table(data: Mapping[str, Any], key: str, required: bool) -> dict[str, Any]:
             raise ConfigError(key, f"the [{key}] table is required")
         return {}
     if not isinstance(v, Mapping):
-        raise ConfigError(key, f"must be a table, got {v!r}")
+        raise ConfigError(key, f"must be a table, got {_show(v)}")
     return dict(v)
+
+
+def _located_at(field_: str, origins: Mapping[str, str]) -> str | None:
+    """Where ``field_``'s value came from: its own entry, else its nearest enclosing one's."""
+    while True:
+        if field_ in origins:
+            return origins[field_]
+        cut = max(field_.rfind("."), field_.rfind("["))
+        if cut <= 0:
+            return None
+        field_ = field_[:cut]
+
+
+@contextlib.contextmanager
+def _located(origins: Mapping[str, str]) -> Iterator[None]:
+    """Adds to a ConfigError raised inside the place its value came from (a Stage world's
+    ``file:line:col``, looked up by field in ``origins``), with its numbers shortened."""
+    try:
+        yield
+    except ConfigError as e:
+        origin = e.origin or _located_at(e.field, origins)
+        message = _short_numbers(e.message)
+        if origin == e.origin and message == e.message:
+            raise
+        raise ConfigError(e.field, message, origin=origin) from None
+
+
+@contextlib.contextmanager
+def _renamed(old: str, new: str) -> Iterator[None]:
+    """Renames the ``old`` prefix of a ConfigError's field raised inside to ``new``."""
+    try:
+        yield
+    except ConfigError as e:
+        if e.field != old and not e.field.startswith((old + ".", old + "[")):
+            raise
+        raise ConfigError(new + e.field[len(old) :], e.message, origin=e.origin) from None
 
 
 def _take(

@@ -29,6 +29,7 @@ from ._checks import (
     _number,
     _PicklesFields,
     _positive,
+    _show,
     _suggest,
     _table,
     _take,
@@ -80,7 +81,9 @@ class Control:
         object.__setattr__(self, "D", _non_negative("control.D", self.D))
         if self.C != "auto":
             if isinstance(self.C, str):
-                raise ConfigError("control.C", f"must be a number >= 0 or 'auto', got {self.C!r}")
+                raise ConfigError(
+                    "control.C", f"must be a number >= 0 or 'auto', got {_show(self.C)}"
+                )
             object.__setattr__(self, "C", _non_negative("control.C", self.C))
         _choice("control.repulsion", self.repulsion, REPULSIONS)
         object.__setattr__(self, "alpha_max", _positive("control.alpha_max", self.alpha_max))
@@ -205,6 +208,18 @@ class Robots:
                     raise ConfigError(f"robots.box[{i}]", f"needs lo < hi, got [{lo}, {hi}]")
             object.__setattr__(self, "box", rows)
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Robots):
+            return NotImplemented
+        return all(
+            np.array_equal(a, b)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray)
+            else a == b
+            for a, b in ((getattr(self, f.name), getattr(other, f.name)) for f in fields(Robots))
+        )
+
+    __hash__ = None  # type: ignore[assignment]  (arrays inside)
+
     @property
     def n(self) -> int:
         """Number of robots."""
@@ -298,10 +313,22 @@ class Scenario(_PicklesFields):
         object.__setattr__(self, "record_every", _int("record_every", self.record_every, 1))
         self.control.k_per_axis(self.path.dim)
         self.initial_state  # noqa: B018  (dimension checks)
-        if self.robot_mode is not None and self.path.dim != 2:
-            raise ConfigError(
-                "path", f"robots drive on the plane: the path must be 2-D, not {self.path.dim}-D"
-            )
+        if self.robot_mode is not None:
+            if not isinstance(self.robot_mode, RobotMode):
+                raise ConfigError(
+                    "robot_mode", f"must be a RobotMode, got {type(self.robot_mode).__name__}"
+                )
+            if self.path.dim != 2:
+                raise ConfigError(
+                    "path",
+                    f"robots drive on the plane: the path must be 2-D, not {self.path.dim}-D",
+                )
+            # The core checks the robot mode's numbers against the planner (its dt) and the
+            # robots' start positions, as a run would. The planner is built by simulate's
+            # _build, so that its arguments are converted in one place (and memoised).
+            from ..simulate import _build
+
+            self.robot_mode.check(_build(self, self.integrator, 1), self.initial_state[0])
 
     @cached_property
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -437,8 +464,9 @@ def _scenario_from_dict(data: Mapping[str, Any], base: Path | None = None) -> Sc
         robot_mode, from_world = parse({t: data[t] for t in _ROBOT_TABLES if t in data}, base)
         if from_world and "x" not in rob and "count" not in rob:
             rob["x"] = from_world["x"]
-            if robot_mode.theta is None:
-                robot_mode = replace(robot_mode, theta=tuple(float(v) for v in from_world["theta"]))
+            if robot_mode.robot.theta is None:
+                theta = tuple(float(v) for v in from_world["theta"])
+                robot_mode = replace(robot_mode, robot=replace(robot_mode.robot, theta=theta))
     robots = _init(Robots, "robots", rob)
     top = {k: data[k] for k in _TOP if k in data}
     return Scenario(
