@@ -12,6 +12,7 @@ import re
 import typing
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -333,6 +334,25 @@ def test_junk_anywhere_in_the_robot_tables_is_a_config_error(key, value):
         assert not re.search(r"\d{17}", str(e))
 
 
+def test_more_beams_than_memory_is_a_config_error_not_an_abort():
+    # In a child process: a core that allocated without checking would abort the tests.
+    import subprocess
+    import sys
+
+    code = (
+        "import platoon\n"
+        "d = platoon.load_scenario('reference-robots-3').to_dict()\n"
+        "d['laser']['samples'] = 10**15\n"
+        "try:\n"
+        "    platoon.Scenario.from_dict(d)\n"
+        "except platoon.ConfigError as e:\n"
+        "    print(e.field, '|', e.message)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.startswith("laser.samples |") and "bytes" in out.stdout, out.stdout
+
+
 # --------------------------------------------------------------------------- 12: Stage origins
 
 
@@ -402,6 +422,173 @@ def test_toml_values_are_not_blamed_on_the_world(tmp_path):
     with pytest.raises(ConfigError) as e:
         platoon.load_scenario(tmp_path / "s.toml")
     assert e.value.field == "robot.control_period" and e.value.origin is None
+
+
+# --------------------------------------------------------------------------- 5: huge numbers
+
+BASE = """
+name = "t"
+steps = 20
+[path]
+type = "circle"
+radius = 1.6
+[spacing]
+d_opt_deg = 30
+r_deg = 15
+r_top_deg = 5
+[robots]
+count = 3
+"""
+
+
+def _toml_error(text: str) -> ConfigError:
+    with pytest.raises(ConfigError) as e:
+        platoon.Scenario.from_toml(text)
+    return e.value
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "words"),
+    [
+        (BASE.replace('name = "t"', 'name = "t"\nrecord_every = 18446744073709551616'),
+         "record_every", "<= 9.22337e+18"),
+        (BASE.replace("steps = 20", "steps = 18446744073709551616"), "steps", "<= 9.22337e+18"),
+        (BASE.replace("count = 3", "count = 18446744073709551616"), "robots.count",
+         "at most 4294967295 robots"),
+        (BASE.replace("count = 3", "count = 9223372036854775807"), "robots.count",
+         "at most 4294967295 robots"),
+        (BASE.replace("count = 3", "count = 1e12"), "robots.count", "got 1e+12"),
+        (BASE.replace("count = 3", "count = 3\nw_range = [-1e308, 1e308]\nlayout = \"random\""),
+         "robots.w_range", "hi - lo to be a finite number"),
+        (BASE.replace("count = 3", "count = 3\nw_range = [-1e308, 1e308]"),
+         "robots.w_range", "hi - lo"),
+        (BASE.replace("count = 3", "count = 3\nlayout = \"random\"\nbox = [[-1e308, 1e308], [0, 1]]"),
+         "robots.box[0]", "hi - lo"),
+        (BASE.replace('type = "circle"\nradius = 1.6',
+                      'type = "line"\npoint = [0, 0]\ndirection = [1, 0]')
+         .replace("count = 3", "count = 9223372036854775807"), "robots.count", "at most"),
+        (BASE.replace("count = 3", "count = 3\nseed = 1e300"), "robots.seed", "<= 9.22337e+18"),
+    ],
+)  # fmt: skip
+def test_huge_integers_and_ranges_are_config_errors(text, field, words):
+    e = _toml_error(text)
+    assert e.field == field, str(e)
+    assert words in e.message, str(e)
+
+
+@pytest.mark.parametrize("count", [10**8, 10**9, 4 * 10**9])
+def test_robot_counts_past_memory_are_refused_before_allocating(monkeypatch, count):
+    monkeypatch.setattr(_checks, "memory", lambda: (2 * 10**9, 10**9))
+    e = _toml_error(BASE.replace("count = 3", f"count = {count}"))
+    assert e.field == "robots.count", str(e)
+    nbytes = 8 * count * (3 * 2 + 2)
+    assert f"({nbytes} bytes)" in e.message and "would need" in e.message
+    assert "this machine has 2.000 GB of memory (1.000 GB available)" in e.message
+
+
+def test_check_allocation_names_the_field_the_bytes_and_the_memory(monkeypatch):
+    monkeypatch.setattr(_checks, "memory", lambda: (8 * 10**9, 3 * 10**9))
+    _checks.check_allocation("steps", 8 * 10**9, "the rows")  # fits
+    with pytest.raises(ConfigError) as e:
+        _checks.check_allocation("steps", 10**10, "the rows of 10^9 steps")
+    assert e.value.field == "steps"
+    assert e.value.message == (
+        "the rows of 10^9 steps would need 10.000 GB (10000000000 bytes); this machine has "
+        "8.000 GB of memory (3.000 GB available)"
+    )
+
+
+def test_memory_reads_this_machine():
+    total, available = platoon.config.memory()
+    assert total is not None and total > 2**20
+    assert available is not None and 0 < available <= total
+
+
+# --------------------------------------------------------------------------- 6: deep TOML
+
+
+@pytest.mark.parametrize("text", ["a = " + "[" * 2000 + "]" * 2000, "a = " + "{ b = " * 2000])
+def test_toml_nested_too_deeply_is_a_config_error_naming_the_file(tmp_path, text):
+    f = tmp_path / "deep.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        platoon.load_scenario(f)
+    assert e.value.field == str(f)
+    assert "TOML" in e.value.message
+
+
+# --------------------------------------------------------------------------- 11: expression paths
+
+EXPRESSION = """
+name = "e"
+[path]
+type = "expression"
+x = "sqrt(w)"
+y = "w"
+period = 6.283185307179586
+[spacing]
+d_opt_deg = 30
+r_deg = 15
+r_top_deg = 5
+[robots]
+count = 3
+"""
+
+
+def test_an_expression_path_not_finite_where_robots_start_names_the_expression():
+    e = _toml_error(EXPRESSION)
+    assert e.field == "path.x", str(e)
+    assert "sqrt(w)" in e.message and "w = -3.14159" in e.message and "robot 0" in e.message
+    # y's turn: the error names the coordinate that is not finite.
+    e = _toml_error(EXPRESSION.replace('x = "sqrt(w)"\ny = "w"', 'x = "w"\ny = "log(w)"'))
+    assert e.field == "path.y" and "log(w)" in e.message
+    # Inside the domain it builds.
+    ok = EXPRESSION.replace("count = 3", "count = 3\nw_range = [0.5, 2.0]")
+    assert np.isfinite(platoon.Scenario.from_toml(ok).initial_state[0]).all()
+
+
+# --------------------------------------------------------------------------- 13: empty keys
+
+
+@pytest.mark.parametrize(
+    ("keys", "field"),
+    [
+        ((), '""'),
+        (("control",), 'control.""'),
+        (("path",), 'path.""'),
+        (("spacing",), 'spacing.""'),
+        (("target",), 'target.""'),
+        (("robots",), 'robots.""'),
+        (("robot",), 'robot.""'),
+        (("robot", "body"), 'robot.body.""'),
+        (("robot", "controller"), 'robot.controller.""'),
+        (("robot", "limits"), 'robot.limits.""'),
+        (("robot", "odometry"), 'robot.odometry.""'),
+        (("orchestration",), 'orchestration.""'),
+        (("laser",), 'laser.""'),
+        (("world",), 'world.""'),
+        (("world", "obstacles", 0), 'world.obstacles[0].""'),
+    ],
+)
+def test_an_empty_key_is_named_and_said_to_be_empty(keys, field):
+    data = changed(robot_data(), {
+        "robot": {"controller": {"type": "smooth"}, "limits": {}, "odometry": {}},
+        "world": {"obstacles": [{"type": "disc", "center": [9, 9], "radius": 1}]},
+    })  # fmt: skip
+    d = data
+    for k in keys:
+        d = d[k]
+    d[""] = 1
+    e = config_error(data)
+    assert e.field == field, str(e)
+    assert "the key is empty" in e.message, str(e)
+
+
+def test_an_empty_key_in_a_toml_file_is_quoted():
+    e = _toml_error('"" = 1\n' + BASE)
+    assert e.field == '""' and str(e).startswith('"": unknown key: the key is empty')
+    e = _toml_error(BASE.replace("[path]\n", '[path]\n"" = 2\n'))
+    assert e.field == 'path.""'
 
 
 def test_number_formatting_is_short():

@@ -7,7 +7,7 @@ sections, the scenario, loading) and :mod:`.toml` (reading and writing TOML).
 
 from __future__ import annotations
 
-from ._checks import _suggest
+from ._checks import _suggest, check_allocation, memory
 from .paths import (
     PATH_TYPES,
     Circle,
@@ -99,6 +99,8 @@ __all__ = [
     "World",
     "_suggest",
     "builtin_scenarios",
+    "check_allocation",
     "dump_toml",
     "load_scenario",
+    "memory",
 ]

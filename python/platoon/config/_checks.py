@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import difflib
 import math
+import os
 import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import MISSING, fields
@@ -15,6 +16,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from .toml import _toml_key
+
+#: The largest integer a count or index may be: the core's u64 and numpy's int64 both hold it.
+MAX_INT = 2**63 - 1
+#: Most robots the core takes: it orders them with 32-bit indices.
+MAX_ROBOTS = 2**32 - 1
 
 
 def _fmt(v: Any) -> str:
@@ -54,6 +61,11 @@ def _show(value: Any) -> str:
     return r if len(r) <= 60 else r[:57] + "..."
 
 
+def _key(prefix: str, key: str) -> str:
+    """``prefix.key``, the key quoted as TOML writes it where it is not a bare key (``""``)."""
+    return f"{prefix}.{_toml_key(key)}" if prefix else _toml_key(key)
+
+
 def _suggest(name: str, allowed: Sequence[str]) -> str:
     lowered = {a.lower(): a for a in allowed}
     close = difflib.get_close_matches(name.lower(), list(lowered), n=1, cutoff=0.6)
@@ -91,7 +103,7 @@ def _non_negative(field_: str, value: Any) -> float:
     return v
 
 
-def _int(field_: str, value: Any, minimum: int, maximum: int | None = None) -> int:
+def _int(field_: str, value: Any, minimum: int, maximum: int = MAX_INT) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, float) and value.is_integer():
             value = int(value)
@@ -99,7 +111,7 @@ def _int(field_: str, value: Any, minimum: int, maximum: int | None = None) -> i
             raise ConfigError(field_, f"must be an integer >= {minimum}, got {_show(value)}")
     if value < minimum:
         raise ConfigError(field_, f"must be an integer >= {minimum}, got {_fmt(value)}")
-    if maximum is not None and value > maximum:
+    if value > maximum:
         raise ConfigError(
             field_, f"must be an integer <= {_fmt(maximum)} ({maximum}), got {_fmt(value)}"
         )
@@ -235,6 +247,57 @@ def _renamed(old: str, new: str) -> Iterator[None]:
         raise ConfigError(new + e.field[len(old) :], e.message, origin=e.origin) from None
 
 
+# --------------------------------------------------------------------------- memory
+
+
+def memory() -> tuple[int | None, int | None]:
+    """This machine's physical memory, total and available now, in bytes (None if unknown)."""
+    total = available = None
+    with contextlib.suppress(AttributeError, ValueError, OSError):
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    try:  # MemAvailable counts the page cache the kernel would give back; SC_AVPHYS_PAGES not
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    available = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if available is None:
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    return total, available
+
+
+def human_bytes(n: int) -> str:
+    """``n`` bytes for a person, as the core writes them: ``13.194 TB``, ``512 B``."""
+    units = ("B", "kB", "MB", "GB", "TB", "PB", "EB")
+    v, u = float(n), 0
+    while v >= 1000.0 and u + 1 < len(units):
+        v /= 1000.0
+        u += 1
+    return f"{n} B" if u == 0 else f"{v:.3f} {units[u]}"
+
+
+def check_allocation(field_: str, nbytes: int, what: str) -> None:
+    """Refuses ``nbytes`` of memory for ``what`` (e.g. "the initial state of 10^9 robots")
+    before anything is allocated when they exceed this machine's physical memory (the core's
+    rule and wording): a ConfigError naming ``field_``, the size and the machine's memory,
+    instead of a MemoryError, or an allocation that swaps the machine to a halt, later."""
+    total, available = memory()
+    if total is not None and nbytes <= total:
+        return
+    if total is None and nbytes < 2**63:  # unknown memory: only what no machine has
+        return
+    has = "unknown memory" if total is None else f"{human_bytes(total)} of memory"
+    if available is not None and total is not None:
+        has += f" ({human_bytes(available)} available)"
+    raise ConfigError(
+        field_,
+        f"{what} would need {human_bytes(nbytes)} ({nbytes} bytes); this machine has {has}",
+    )
+
+
 def _take(
     table: Mapping[str, Any], prefix: str, allowed: Sequence[str], angles: Sequence[str] = ()
 ) -> dict[str, Any]:
@@ -243,10 +306,8 @@ def _take(
     keys = list(allowed) + [f"{a}_deg" for a in angles]
     for k, v in table.items():
         if k not in keys:
-            raise ConfigError(
-                f"{prefix}.{k}" if prefix else k,
-                f"unknown key{_suggest(k, keys)} (allowed: {', '.join(keys)})",
-            )
+            what = "unknown key: the key is empty" if k == "" else f"unknown key{_suggest(k, keys)}"
+            raise ConfigError(_key(prefix, k), f"{what} (allowed: {', '.join(keys)})")
         if k.endswith("_deg") and k[:-4] in angles:
             base = k[:-4]
             if base in table:

@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import _core
 from ..errors import ConfigError
-from ._checks import _choice, _init, _number, _PicklesFields, _show, _take, _vector
+from ._checks import _choice, _init, _key, _number, _PicklesFields, _show, _take, _vector
 
 
 @dataclass(frozen=True)
@@ -167,7 +167,7 @@ def _path_from_dict(table: Mapping[str, Any]) -> PathSpec:
         elif k == "constants":
             if not isinstance(v, Mapping):
                 raise ConfigError("path.constants", "must be a table of name = number")
-            kwargs[k] = {str(n): _number(f"path.constants.{n}", c) for n, c in v.items()}
+            kwargs[k] = {str(n): _number(_key("path.constants", str(n)), c) for n, c in v.items()}
         elif k in ("x", "y", "z", "dx", "dy", "dz"):
             if not isinstance(v, str):
                 raise ConfigError(f"path.{k}", f"must be an expression string, got {_show(v)}")

@@ -8,7 +8,6 @@ angle field also accepts a ``*_deg`` twin (``d_opt_deg = 30``).
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
@@ -21,8 +20,10 @@ import numpy as np
 from .. import _core
 from ..errors import ConfigError
 from ._checks import (
+    MAX_ROBOTS,
     _array,
     _choice,
+    _fmt,
     _init,
     _int,
     _non_negative,
@@ -34,10 +35,11 @@ from ._checks import (
     _table,
     _take,
     _vector,
+    check_allocation,
 )
-from .paths import PathSpec, _path_from_dict
+from .paths import Expression, PathSpec, _path_from_dict
 from .robots import RobotMode, parse
-from .toml import dump_toml
+from .toml import dump_toml, loads
 
 Integrator = Literal["euler", "rk4"]
 RepulsionName = Literal["bounded", "paper"]
@@ -190,22 +192,24 @@ class Robots:
             return
         if self.count is None:
             raise ConfigError("robots", "give explicit x and w, or count")
-        object.__setattr__(self, "count", _int("robots.count", self.count, 1))
+        count = _int("robots.count", self.count, 1, 2**1024)
+        if count > MAX_ROBOTS:
+            raise ConfigError(
+                "robots.count",
+                f"at most {MAX_ROBOTS} robots (2^32 - 1: the core numbers them with 32-bit "
+                f"indices), got {_fmt(count)}",
+            )
+        object.__setattr__(self, "count", count)
         object.__setattr__(self, "seed", _int("robots.seed", self.seed, 0))
         _choice("robots.layout", self.layout, LAYOUTS)
         _choice("robots.spread", self.spread, SPREADS)
         if self.w_range is not None:
-            lo, hi = _vector("robots.w_range", self.w_range, 2)
-            if not lo < hi:
-                raise ConfigError("robots.w_range", f"needs lo < hi, got [{lo}, {hi}]")
+            lo, hi = _span("robots.w_range", self.w_range)
             object.__setattr__(self, "w_range", (lo, hi))
         if self.box is not None:
             if isinstance(self.box, (str, bytes)) or not isinstance(self.box, Sequence):
                 raise ConfigError("robots.box", "must be a list of [lo, hi] pairs, one per axis")
-            rows = tuple(_vector(f"robots.box[{i}]", b, 2) for i, b in enumerate(self.box))
-            for i, (lo, hi) in enumerate(rows):
-                if not lo < hi:
-                    raise ConfigError(f"robots.box[{i}]", f"needs lo < hi, got [{lo}, {hi}]")
+            rows = tuple(_span(f"robots.box[{i}]", b) for i, b in enumerate(self.box))
             object.__setattr__(self, "box", rows)
 
     def __eq__(self, other: object) -> bool:
@@ -236,6 +240,8 @@ class Robots:
                 )
             return self.x, self.w
         n = int(self.count or 0)
+        # x and w, with path.eval's f and f' (or the uniform draws) beside them at the peak.
+        check_allocation("robots.count", 8 * n * (3 * dim + 2), f"the initial state of {n} robots")
         rng = np.random.default_rng(self.seed)
         period = path.period
         if self.w_range is not None:
@@ -251,6 +257,7 @@ class Robots:
             w = rng.uniform(lo, hi, n)
         if self.layout == "on_path":
             x = path.eval(w)[0]
+            _check_on_path(path, w, x)
         else:
             box = self.box or ((-5.0, 5.0),) * dim
             if len(box) != dim:
@@ -275,6 +282,35 @@ class Robots:
         if self.box is not None:
             out["box"] = [list(b) for b in self.box]
         return out
+
+
+def _span(field_: str, value: Any) -> tuple[float, float]:
+    """[lo, hi] with lo < hi and hi - lo a finite number (numpy draws from it)."""
+    lo, hi = _vector(field_, value, 2)
+    if not lo < hi:
+        raise ConfigError(field_, f"needs lo < hi, got [{_fmt(lo)}, {_fmt(hi)}]")
+    if not math.isfinite(hi - lo):
+        raise ConfigError(
+            field_, f"needs hi - lo to be a finite number, got [{_fmt(lo)}, {_fmt(hi)}]"
+        )
+    return lo, hi
+
+
+def _check_on_path(path: PathSpec, w: np.ndarray, x: np.ndarray) -> None:
+    """Robots placed on the path need it finite where they start: else the coordinate that is
+    not (its expression, for expression paths) is named, with the first such w."""
+    bad = ~np.isfinite(x)
+    if not bad.any():
+        return
+    i, j = (int(v) for v in np.argwhere(bad)[0])
+    coord = "xyz"[j]
+    field_ = f"path.{coord}" if isinstance(path, Expression) else "path"
+    what = f"{coord} = {getattr(path, coord)!r}" if isinstance(path, Expression) else f"f_{coord}"
+    raise ConfigError(
+        field_,
+        f"{what} is {_fmt(float(x[i, j]))} at w = {_fmt(float(w[i]))}, where robot {i} starts "
+        "on the path; give robots.w_range within the path's domain, or explicit robots.x and w",
+    )
 
 
 # --------------------------------------------------------------------------- the scenario
@@ -305,6 +341,8 @@ class Scenario(_PicklesFields):
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise ConfigError("name", "must be a non-empty string")
+        if not isinstance(self.description, str):
+            raise ConfigError("description", f"must be a string, got {_show(self.description)}")
         if not isinstance(self.path, PathSpec):
             raise ConfigError("path", f"must be a path spec, got {type(self.path).__name__}")
         object.__setattr__(self, "steps", _int("steps", self.steps, 1))
@@ -423,11 +461,7 @@ class Scenario(_PicklesFields):
         cls, text: str, *, source: str = "<string>", base: Path | None = None
     ) -> Scenario:
         """Parses a TOML document; malformed TOML is a ConfigError naming line and column."""
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(source, f"malformed TOML: {e}") from None
-        return _scenario_from_dict(data, base)
+        return _scenario_from_dict(loads(text, source), base)
 
 
 # --------------------------------------------------------------------------- parsing tables
@@ -438,12 +472,8 @@ _ROBOT_TABLES = ("robot", "orchestration", "laser", "world")
 
 
 def _scenario_from_dict(data: Mapping[str, Any], base: Path | None = None) -> Scenario:
-    for k in data:
-        if k not in _TOP and k not in _TABLES and k not in _ROBOT_TABLES:
-            allowed = (*_TOP, *_TABLES, *_ROBOT_TABLES)
-            raise ConfigError(
-                k, f"unknown key{_suggest(k, allowed)} (allowed: {', '.join(allowed)})"
-            )
+    allowed = (*_TOP, *_TABLES, *_ROBOT_TABLES)
+    _take(data, "", allowed)  # unknown keys
     if "name" not in data:
         raise ConfigError("name", "is required")
     path = _path_from_dict(_table(data, "path", True))

@@ -3,10 +3,26 @@
 from __future__ import annotations
 
 import json
+import tomllib
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
+from ..errors import ConfigError
+
+
+def loads(text: str, source: str) -> dict[str, Any]:
+    """Parses a TOML document; any failure is a ConfigError naming ``source`` (the file), with
+    line and column where tomllib gives them."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(source, f"malformed TOML: {e}") from None
+    except RecursionError:
+        raise ConfigError(source, "malformed TOML: arrays or tables nested too deeply") from None
+    except Exception as e:  # tomllib's own failures (MemoryError, ...) as ConfigErrors too
+        raise ConfigError(source, f"cannot read TOML: {type(e).__name__}: {e}") from None
 
 
 def _toml_value(v: Any) -> str:
@@ -28,7 +44,9 @@ def _toml_value(v: Any) -> str:
 
 
 def _toml_key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+    """``k`` as a TOML key: bare where TOML allows (A-Z a-z 0-9 _ -), else quoted (``""``)."""
+    bare = k != "" and k.isascii() and k.replace("_", "").replace("-", "").isalnum()
+    return k if bare else json.dumps(k, ensure_ascii=False)
 
 
 def dump_toml(data: Mapping[str, Any]) -> str:
