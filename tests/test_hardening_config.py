@@ -517,6 +517,45 @@ def test_toml_nested_too_deeply_is_a_config_error_naming_the_file(tmp_path, text
     assert "TOML" in e.value.message
 
 
+# --------------------------------------------------------------------------- 8: names to simulate
+
+
+def test_simulate_takes_a_builtin_name_or_a_path(tmp_path):
+    ref = platoon.simulate(platoon.load_scenario("reference-circle-3"), steps=5)
+    by_name = platoon.simulate("reference-circle-3", steps=5)
+    np.testing.assert_array_equal(by_name.x, ref.x)
+    f = tmp_path / "c.toml"
+    f.write_text(platoon.load_scenario("reference-circle-3").to_toml())
+    np.testing.assert_array_equal(platoon.simulate(f, steps=5).x, ref.x)
+    np.testing.assert_array_equal(platoon.simulate(str(f), steps=5).x, ref.x)
+    with pytest.raises(ConfigError) as e:
+        platoon.simulate("reference-circle-33")
+    assert "did you mean 'reference-circle-3'" in e.value.message
+
+
+@pytest.mark.parametrize("bad", [5, None, 2.5, {"name": "x"}, b"reference-circle-3"])
+def test_simulate_refuses_anything_else_saying_what_it_takes(bad):
+    with pytest.raises(TypeError, match=r"simulate\(\) takes a Scenario, the name of a built-in"):
+        platoon.simulate(bad)
+    with pytest.raises(TypeError, match=r"simulate_batch\(\) takes a Scenario"):
+        platoon.simulate_batch(bad)
+
+
+def test_simulate_batch_takes_names_and_paths(tmp_path):
+    vary = {"control.kw": [0.5, 1.0]}
+    base = platoon.load_scenario("reference-circle-3").with_(steps=50)
+    ref = platoon.simulate_batch(base, vary=vary, record=("w",))
+    got = platoon.simulate_batch("reference-circle-3", vary=vary, steps=50, record=("w",))
+    np.testing.assert_array_equal(got.w, ref.w)
+    f = tmp_path / "c.toml"
+    f.write_text(base.to_toml())
+    both = platoon.simulate_batch([f, "reference-circle-3"], steps=50, record=("w",))
+    one = platoon.simulate_batch([base], record=("w",))
+    np.testing.assert_array_equal(both.w, np.concatenate([one.w, one.w]))
+    with pytest.raises(TypeError, match="simulate_batch"):
+        platoon.simulate_batch([base, 7])
+
+
 # --------------------------------------------------------------------------- 11: expression paths
 
 EXPRESSION = """

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -11,7 +12,7 @@ from typing import Any, Literal
 import numpy as np
 
 from . import _core
-from .config import Robots, Scenario, Target
+from .config import Robots, Scenario, Target, as_scenario
 from .errors import ConfigError, SimulationInterrupted
 from .simulate import (
     CHUNK_ROBOT_STEPS,
@@ -133,7 +134,7 @@ def _variants(base: Scenario, vary: Mapping[str, Any]) -> list[Scenario]:
 
 
 def simulate_batch(
-    scenarios: Scenario | Sequence[Scenario],
+    scenarios: Scenario | str | os.PathLike[str] | Sequence[Scenario | str | os.PathLike[str]],
     *,
     vary: Mapping[str, Any] | None = None,
     steps: int | None = None,
@@ -150,10 +151,12 @@ def simulate_batch(
 
     ``scenarios``: a list of scenarios with the same robots, dimension, steps, dt and
     record_every; or one scenario with ``vary``, a mapping of dotted fields to one value per
-    rollout (e.g. ``{"control.kw": [0.5, 1.0], "robots.seed": [1, 2]}``). ``record``: "all",
-    a subset of ("x", "w", "w_star", "repulsion", "path_error"), or "summary" (no arrays: the
-    figures of :func:`platoon.metrics.summary` computed in Rust as the rows come, with
-    ``tail``, ``tol_path`` and ``tol_gap`` as there). ``dtype`` float32 halves the memory.
+    rollout (e.g. ``{"control.kw": [0.5, 1.0], "robots.seed": [1, 2]}``); each scenario a
+    Scenario, a built-in's name or a TOML file's path (as :func:`platoon.load_scenario` takes).
+    ``record``: "all", a subset of ("x", "w", "w_star", "repulsion", "path_error"), or
+    "summary" (no arrays: the figures of :func:`platoon.metrics.summary` computed in Rust as
+    the rows come, with ``tail``, ``tol_path`` and ``tol_gap`` as there). ``dtype`` float32
+    halves the memory.
     Results equal the same rollouts run one by one with :func:`platoon.simulate`.
 
     >>> import platoon
@@ -162,7 +165,8 @@ def simulate_batch(
     >>> res.summary["order_settled"].tolist()
     [True, True]
     """
-    if isinstance(scenarios, Scenario):
+    if isinstance(scenarios, (Scenario, str, os.PathLike)):
+        scenarios = as_scenario(scenarios, "simulate_batch")
         base = scenarios.with_(steps=steps) if steps is not None else scenarios
         if record_every is not None:
             base = base.with_(record_every=record_every)
@@ -170,8 +174,10 @@ def simulate_batch(
     else:
         if vary:
             raise ConfigError("vary", "give one base scenario with vary, or a list of scenarios")
-        scs = list(scenarios)
-        if not scs or not all(isinstance(s, Scenario) for s in scs):
+        if not isinstance(scenarios, Sequence):
+            as_scenario(scenarios, "simulate_batch")  # a TypeError saying what it takes
+        scs = [as_scenario(s, "simulate_batch") for s in scenarios]
+        if not scs:
             raise ConfigError("scenarios", "needs a scenario or a non-empty list of scenarios")
         if steps is not None or record_every is not None:
             changes = {

@@ -20,7 +20,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import _core
-from .config import Scenario
+from .config import Scenario, as_scenario
 from .errors import ConfigError, PlatoonWarning, SimulationError, SimulationInterrupted
 from .trajectory import ARRAYS, FRAMES, Trajectory, atomic_write, write_error
 
@@ -157,7 +157,7 @@ def _build(scenario: Scenario, integrator: str, threads: int | None = None) -> A
 
 
 def simulate(
-    scenario: Scenario,
+    scenario: Scenario | str | os.PathLike[str],
     *,
     steps: int | None = None,
     integrator: str | None = None,
@@ -165,7 +165,8 @@ def simulate(
     threads: int | None = None,
     stream_to: str | Path | None = None,
 ) -> Trajectory:
-    """Runs ``scenario`` and returns its :class:`Trajectory`.
+    """Runs ``scenario`` (a Scenario, a built-in's name or a TOML file's path, as
+    :func:`platoon.load_scenario` takes) and returns its :class:`Trajectory`.
 
     ``steps`` and ``integrator`` override the scenario's. ``progress``: True or False forces the
     progress bar on or off; None shows it for long runs. ``threads``: worker threads for large
@@ -181,6 +182,7 @@ def simulate(
     >>> traj.x.shape, traj.w.shape
     ((11, 2, 2), (11, 2))
     """
+    scenario = as_scenario(scenario, "simulate")
     changes: dict[str, Any] = {}
     if steps is not None:
         changes["steps"] = steps

@@ -52,6 +52,7 @@ from .scenario import (
     Scenario,
     Spacing,
     Target,
+    as_scenario,
     builtin_scenarios,
     load_scenario,
 )
@@ -98,6 +99,7 @@ __all__ = [
     "TurnThenGo",
     "World",
     "_suggest",
+    "as_scenario",
     "builtin_scenarios",
     "check_allocation",
     "dump_toml",

@@ -8,6 +8,7 @@ angle field also accepts a ``*_deg`` twin (``d_opt_deg = 30``).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
@@ -532,4 +533,19 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
         "scenario",
         f"no file or built-in scenario named '{name}'{_suggest(name, names)} "
         f"(built-ins: {', '.join(names)})",
+    )
+
+
+def as_scenario(value: Any, caller: str) -> Scenario:
+    """``value`` as a scenario: a Scenario itself, or one loaded as :func:`load_scenario`
+    does from a built-in's name or a TOML file's path; anything else is a TypeError saying
+    what ``caller`` (a function's name) accepts."""
+    if isinstance(value, Scenario):
+        return value
+    if isinstance(value, (str, os.PathLike)):
+        return load_scenario(value)
+    raise TypeError(
+        f"{caller}() takes a Scenario, the name of a built-in scenario (see "
+        f"platoon.builtin_scenarios()) or the path of a scenario file, not "
+        f"{type(value).__name__} {value!r:.60}"
     )
