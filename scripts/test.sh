@@ -1,11 +1,22 @@
 #!/usr/bin/env bash
 # Sets up a fresh virtual environment, builds platoon and runs the whole test suite:
-# Rust (cargo test, clippy, fmt) and Python (ruff, pytest, doctests).
+# Rust (cargo test, clippy, fmt) and Python (ruff, stubtest, pytest, doctests).
+#
+# The environment is a new temporary one, removed at the end, so that the run proves a clean
+# setup works (not whatever an earlier `pip install` left in .venv). VENV=path makes the
+# environment there instead (created if missing, reused and kept otherwise); PYTHON picks the
+# interpreter that creates it (default python3).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-VENV=${VENV:-.venv}
 PY=${PYTHON:-python3}
-[ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+if [ -n "${VENV:-}" ]; then
+    [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+else
+    VENV=$(mktemp -d "${TMPDIR:-/tmp}/platoon-test-venv.XXXXXX")
+    trap 'rm -rf "$VENV"' EXIT
+    echo "== fresh virtual environment in $VENV (removed at the end; VENV=path to keep one)"
+    "$PY" -m venv "$VENV"
+fi
 # shellcheck disable=SC1091
 . "$VENV/bin/activate"
 python -m pip install -q --upgrade pip
