@@ -197,3 +197,17 @@ def test_safe_norm():
     np.testing.assert_allclose(norm(v), [13.0, math.sqrt(2) * 1e300, 0.0], rtol=1e-15)
     np.testing.assert_allclose(norm(v[:, :2]), [5.0, math.sqrt(2) * 1e300, 0.0], rtol=1e-15)
     assert not platoon.metrics.summary(platoon.simulate(platoon.load_scenario("knot-3d"))).diverged
+
+
+@pytest.mark.parametrize("name", ["reference-circle-3", "knot-3d"])
+def test_figures_of_a_run_that_blew_up_give_no_overflow_warnings(tmp_path, name):
+    # Near the largest float, matplotlib's autoscaling (2-D) and 3-D aspect overflowed.
+    from platoon.plot import save_figures
+
+    traj = platoon.simulate(platoon.load_scenario(name), steps=300)
+    traj = dataclasses.replace(traj, x=traj.x * (1.5e308 / np.abs(traj.x).max()))
+    assert np.isfinite(traj.x).all() and np.abs(traj.x).max() > 1e308
+    files = save_figures(traj, tmp_path)
+    assert [f.name for f in files] == ["paths.png", "repulsion.png", "gaps.png", "path_error.png"]
+    assert all(f.read_bytes()[:4] == b"\x89PNG" for f in files)
+    assert not list(tmp_path.glob("*.part"))
