@@ -115,6 +115,9 @@ def _run(args: argparse.Namespace) -> int:
         else 0
     )
     _prepare_out(out, needed, reclaimed)
+    # Imported before the announcement, so that the run and its Ctrl-C handler start right after.
+    from .simulate import deferred_interrupt, simulate
+
     print(
         f"platoon: {scenario.name}: {scenario.n_robots} robots, {scenario.steps} steps of "
         f"{scenario.dt:g} s ({scenario.integrator}); writing {est / 1e6:.1f} MB of arrays"
@@ -123,8 +126,6 @@ def _run(args: argparse.Namespace) -> int:
         + (" as it goes (streamed)" if streamed else ""),
         file=sys.stderr,
     )
-    from .simulate import deferred_interrupt, simulate
-
     start = time.perf_counter()
     # Ctrl-C during a run too small for simulate's own handler, or while the arrays are
     # written, only sets this flag: what was computed is saved, then the status is 130.
