@@ -142,7 +142,7 @@ class Expression(PathSpec):
     dx: str | None = None
     dy: str | None = None
     dz: str | None = None
-    period: float | None = None  # type: ignore[assignment]  (closed when set)
+    period: float | None = None  # type: ignore[assignment]  # closed when set
     constants: Mapping[str, float] = field(default_factory=dict)
     type: ClassVar[str] = "expression"
 

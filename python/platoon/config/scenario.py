@@ -223,7 +223,7 @@ class Robots:
             for a, b in ((getattr(self, f.name), getattr(other, f.name)) for f in fields(Robots))
         )
 
-    __hash__ = None  # type: ignore[assignment]  (arrays inside)
+    __hash__ = None  # type: ignore[assignment]  # arrays inside
 
     @property
     def n(self) -> int:
@@ -515,7 +515,7 @@ def builtin_scenarios() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
-def load_scenario(path_or_name: str | Path) -> Scenario:
+def load_scenario(path_or_name: str | os.PathLike[str]) -> Scenario:
     """Loads a scenario from a TOML file, or a built-in one by name (see ``platoon scenarios``)."""
     p = Path(path_or_name)
     if p.is_file():
