@@ -197,3 +197,28 @@ def test_a_bare_fork_after_a_parallel_run_runs_in_parallel_too():
     os.kill(pid, 9)
     os.waitpid(pid, 0)
     pytest.fail("the forked child hung in its first parallel run")
+
+
+def test_a_recording_larger_than_memory_is_refused_before_running():
+    sc = platoon.load_scenario("reference-circle-3")
+    with pytest.raises(ConfigError) as e:
+        platoon.simulate(sc, steps=10**12)
+    assert e.value.field == "steps"
+    assert "bytes" in e.value.message and "stream_to" in e.value.message
+    robots = platoon.load_scenario("reference-robots-3")
+    with pytest.raises(ConfigError) as e:
+        platoon.simulate(robots, steps=10**11)
+    assert e.value.field == "steps" and "this machine has" in e.value.message
+
+
+def test_internal_errors_name_the_scenario():
+    # What a panic caught at the binding becomes (see the test above), as simulate passes it on.
+    simulate_module = importlib.import_module("platoon.simulate")
+    sc = platoon.load_scenario("reference-circle-3")
+    with pytest.raises(SimulationError) as e, simulate_module._named_bugs(sc):
+        _core._panic_for_test("broken")
+    assert str(e.value).startswith("reference-circle-3: internal error (this is a bug")
+    # Other simulation errors are left as they are.
+    with pytest.raises(SimulationError) as e, simulate_module._named_bugs(sc):
+        raise SimulationError("state became non-finite")
+    assert str(e.value) == "state became non-finite"

@@ -21,6 +21,7 @@ from tqdm.auto import tqdm
 
 from . import _core
 from .config import Scenario, as_scenario
+from .config._checks import check_allocation
 from .errors import ConfigError, PlatoonWarning, SimulationError, SimulationInterrupted
 from .trajectory import ARRAYS, FRAMES, Trajectory, atomic_write, write_error
 
@@ -191,6 +192,63 @@ def simulate(
     if changes:
         scenario = scenario.with_(**changes)
     check_scenario(scenario)
+    check_memory(scenario, streamed=stream_to is not None)
+    with _named_bugs(scenario):
+        return _simulate(scenario, progress=progress, threads=threads, stream_to=stream_to)
+
+
+@contextlib.contextmanager
+def _named_bugs(scenario: Scenario) -> Iterator[None]:
+    """Puts the scenario's name into the core's internal errors (a panic caught at the
+    binding: a bug), so that a report says which scenario found it."""
+    try:
+        yield
+    except SimulationError as e:
+        if "this is a bug" not in str(e) or str(e).startswith(f"{scenario.name}: "):
+            raise
+        raise SimulationError(f"{scenario.name}: {e}") from e
+
+
+def recording_bytes(scenario: Scenario) -> int:
+    """Bytes of the arrays a run of ``scenario`` records (with its scans, in robot mode)."""
+    rows = math.ceil(scenario.steps / scenario.record_every) + 1
+    n, d = scenario.n_robots, scenario.dim
+    mode = scenario.robot_mode
+    if mode is None:
+        return rows * (2 + n * (2 * d + 2)) * 8
+    # t, w*, and per robot pose 3, goal 2, cmd 2, w, repulsion, path error 2.
+    total = rows * (2 + 11 * n) * 8
+    if mode.laser is not None and mode.record_scan_every > 0:
+        scans = math.ceil(rows / mode.record_scan_every)
+        total += scans * (8 + n * mode.laser.samples * 4)
+    return total
+
+
+def check_memory(scenario: Scenario, *, streamed: bool) -> None:
+    """Refuses, before anything runs, a run whose recording kept in memory (twice: the
+    chunks and their concatenation) cannot fit in this machine's memory."""
+    nbytes = 2 * recording_bytes(scenario)
+    if streamed or nbytes < 1 << 26:  # 64 MB: no need to ask the machine (it costs 20 us)
+        return
+    rows = math.ceil(scenario.steps / scenario.record_every) + 1
+    hint = (
+        "" if scenario.robot_mode is not None else " (stream them to disk: stream_to or --stream)"
+    )
+    check_allocation(
+        "steps",
+        nbytes,
+        f"keeping {rows} recorded rows of {scenario.n_robots} robots in memory{hint}",
+    )
+
+
+def _simulate(
+    scenario: Scenario,
+    *,
+    progress: bool | None,
+    threads: int | None,
+    stream_to: str | Path | None,
+) -> Trajectory:
+    """:func:`simulate` once the scenario is checked."""
     if scenario.robot_mode is not None:
         if stream_to is not None:
             raise ConfigError(
