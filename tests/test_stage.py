@@ -31,17 +31,20 @@ from platoon.stage import (
 from platoon.stage.bitmap import MAX_BOXES, _merge_runs
 
 DATA = Path(__file__).resolve().parent / "data" / "stage"
-TFG = Path(__file__).resolve().parents[2] / "shared" / "reference" / "tfg"
+#: The TFG reference worlds: the copy kept in tests/data (public data), else ../shared.
+TFG_COPIES = (
+    Path(__file__).resolve().parent / "data" / "reference",
+    Path(__file__).resolve().parents[2] / "shared" / "reference" / "tfg",
+)
 
 
 @pytest.fixture(scope="module")
 def tfg() -> Path:
     """The TFG reference worlds; tests that need them skip, saying why, without them."""
-    if not (TFG / "simulationWorld.world").is_file():
-        pytest.skip(
-            f"TFG reference worlds not found at {TFG} (the shared/ folder beside the clone)"
-        )
-    return TFG
+    for d in TFG_COPIES:
+        if (d / "simulationWorld.world").is_file() and (d / "cave.png").is_file():
+            return d
+    pytest.skip(f"TFG reference worlds not found in {' or '.join(map(str, TFG_COPIES))}")
 
 
 def write(tmp_path: Path, text: str, name: str = "w.world") -> Path:
