@@ -64,12 +64,36 @@ impl CoreError {
     }
 }
 
+/// `v` as a message shows it: six significant digits, like C's `%g` (`1e+308`, not 309
+/// digits; `0.35`, not `0.35000000000000003`).
+pub fn num(v: f64) -> String {
+    if !v.is_finite() || v == 0.0 {
+        return format!("{v}");
+    }
+    let exp = v.abs().log10().floor() as i32;
+    let trim = |s: String| -> String {
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    };
+    if !(-4..6).contains(&exp) {
+        let s = format!("{v:.5e}");
+        let (mantissa, e) = s.split_once('e').unwrap_or((&s, "0"));
+        let e: i32 = e.parse().unwrap_or(0);
+        format!("{}e{}{:02}", trim(mantissa.to_string()), if e < 0 { '-' } else { '+' }, e.abs())
+    } else {
+        trim(format!("{v:.*}", (5 - exp).max(0) as usize))
+    }
+}
+
 /// Checks that `v` is finite, naming `field` otherwise.
 pub fn finite(field: &str, v: f64) -> CoreResult<f64> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(CoreError::invalid(field, format!("must be a finite number, got {v}")))
+        Err(CoreError::invalid(field, format!("must be a finite number, got {}", num(v))))
     }
 }
 
@@ -79,7 +103,7 @@ pub fn positive(field: &str, v: f64) -> CoreResult<f64> {
     if v > 0.0 {
         Ok(v)
     } else {
-        Err(CoreError::invalid(field, format!("must be > 0, got {v}")))
+        Err(CoreError::invalid(field, format!("must be > 0, got {}", num(v))))
     }
 }
 
@@ -89,7 +113,7 @@ pub fn non_negative(field: &str, v: f64) -> CoreResult<f64> {
     if v >= 0.0 {
         Ok(v)
     } else {
-        Err(CoreError::invalid(field, format!("must be >= 0, got {v}")))
+        Err(CoreError::invalid(field, format!("must be >= 0, got {}", num(v))))
     }
 }
 
@@ -180,5 +204,27 @@ mod tests {
         assert_eq!(human_bytes(512), "512 B");
         assert_eq!(human_bytes(13_194_139_533_312), "13.194 TB");
         assert!(physical_memory().is_some_and(|m| m > 1 << 20));
+    }
+
+    #[test]
+    fn numbers_in_messages_are_short() {
+        let cases = [
+            (1e308, "1e+308"),
+            (-1e-300, "-1e-300"),
+            (0.35000000000000003, "0.35"),
+            (0.1, "0.1"),
+            (-1.0, "-1"),
+            (123456.0, "123456"),
+            (1234567.0, "1.23457e+06"),
+            (0.0001, "0.0001"),
+            (0.00001234, "1.234e-05"),
+            (30.0, "30"),
+            (0.0, "0"),
+            (f64::NAN, "NaN"),
+            (f64::NEG_INFINITY, "-inf"),
+        ];
+        for (v, want) in cases {
+            assert_eq!(num(v), want, "{v:e}");
+        }
     }
 }

@@ -168,7 +168,7 @@ _robot_tables = st.fixed_dictionaries(
             "control_period": st.floats(0.001, 0.1),
             "odometry": st.fixed_dictionaries({}, optional={
                 "std_v": st.floats(0, 1), "std_omega": st.floats(0, 1),
-                "seed": st.integers(0, 2**53),
+                "seed": st.integers(0, 2**64 - 1),
             }),
             "stall": st.booleans(),
             "theta": st.tuples(*[st.floats(-3, 3)] * 3),
@@ -242,7 +242,7 @@ BAD_ROBOT = [
     ({"robot": {"limits": {"jerk": 1}}}, "robot.limits.jerk", "did you mean 'jerk_max'"),
     ({"robot": {"odometry": {"std_v": -1}}}, "robot.odometry.std_v", "must be >= 0"),
     ({"robot": {"odometry": {"seed": -1}}}, "robot.odometry.seed", "integer >= 0"),
-    ({"robot": {"odometry": {"seed": 2**60}}}, "robot.odometry.seed", "<= 9.0072e+15"),
+    ({"robot": {"odometry": {"seed": 2**64}}}, "robot.odometry.seed", "<= 1.84467e+19"),
     ({"robot": {"control_period": "0.1"}}, "robot.control_period", "must be a number"),
     ({"robot": {"control_period": 1e308}}, "robot.control_period", "got 1e+308"),
     ({"robot": {"theta": [0, 0, "a"]}}, "robot.theta[2]", "must be a number"),

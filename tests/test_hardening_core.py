@@ -222,3 +222,34 @@ def test_internal_errors_name_the_scenario():
     with pytest.raises(SimulationError) as e, simulate_module._named_bugs(sc):
         raise SimulationError("state became non-finite")
     assert str(e.value) == "state became non-finite"
+
+
+def test_odometry_seeds_past_2_53_are_kept_whole():
+    # The core read the seed as a float: 2^53 and 2^53 + 1 were the same seed.
+    base = platoon.load_scenario("reference-robots-3").to_dict()
+
+    def poses(seed: int) -> np.ndarray:
+        data = {**base, "steps": 100}
+        data["robot"] = {**data["robot"], "odometry": {"std_v": 0.05, "std_omega": 0.05, "seed": seed}}
+        return platoon.simulate(platoon.Scenario.from_dict(data), progress=False).pose
+
+    a, b = poses(2**53), poses(2**53 + 1)
+    assert not np.array_equal(a, b)
+    np.testing.assert_array_equal(a, poses(2**53))
+    assert np.isfinite(poses(2**64 - 1)).all()
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ({"type": "box", "size": [0.15, -1.0]}, "robot.body.size[1]"),
+        ({"type": "box", "size": [0.0, 0.15]}, "robot.body.size[0]"),
+        ({"type": "disc", "radius": 0.0}, "robot.body.radius"),
+    ],
+)
+def test_body_sizes_are_checked_once_by_the_core_naming_the_key(body, field):
+    data = platoon.load_scenario("reference-robots-3").to_dict()
+    data["robot"] = {**data["robot"], "body": body}
+    with pytest.raises(ConfigError) as e:
+        platoon.Scenario.from_dict(data)
+    assert e.value.field == field and "must be > 0" in e.value.message

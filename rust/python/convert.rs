@@ -49,6 +49,11 @@ impl<'py> Fields<'py> {
         Ok(self.dict.get_item(key)?.filter(|v| !v.is_none()))
     }
 
+    /// Whether `key` is given (and not None).
+    pub fn has(&self, key: &str) -> PyResult<bool> {
+        Ok(self.dict.get_item(key)?.is_some_and(|v| !v.is_none()))
+    }
+
     /// A key that must be there.
     pub fn required(&mut self, key: &'static str) -> PyResult<Bound<'py, PyAny>> {
         self.get(key)?.ok_or_else(|| invalid(self.name(key), "is required"))

@@ -155,7 +155,7 @@ impl PyRobotSimulation {
                 let o = OdometryNoise {
                     std_v: f.f64("std_v", Some(0.0))?,
                     std_omega: f.f64("std_omega", Some(0.0))?,
-                    seed: f.f64("seed", Some(0.0))? as u64,
+                    seed: f.int("seed", 0u64, "a whole number in [0, 2^64)")?,
                 };
                 f.finish()?;
                 o

@@ -3,7 +3,7 @@
 
 use super::convert::{array_vec, Fields};
 use super::guarded;
-use crate::error::try_filled;
+use crate::error::{positive, try_filled};
 use crate::pool::Pool;
 use crate::world::{bitmap_obstacles, BitmapFit, BitmapPlacement, Body, Hit, LaserSpec, Obstacle, World};
 use crate::CoreError;
@@ -42,12 +42,22 @@ pub(crate) fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<Obstacle>
 }
 
 pub(crate) fn body(value: &Bound<'_, PyAny>, prefix: String) -> PyResult<Body> {
+    let d_prefix = prefix.clone();
     let mut d = Fields::from_any(value, prefix)?;
     let b = match d.kind(&["box", "disc"])?.as_str() {
+        // A box by its full `size` (as scenario files and Stage give it) or its half extents.
+        "box" if d.has("size")? => {
+            let size = d.point::<2>("size", None)?;
+            for (i, s) in size.iter().enumerate() {
+                positive(&d.name(&format!("size[{i}]")), *s)?;
+            }
+            Body::Box { half_extents: [0.5 * size[0], 0.5 * size[1]] }
+        }
         "box" => Body::Box { half_extents: d.point("half_extents", None)? },
         _ => Body::Disc { radius: d.f64("radius", None)? },
     };
     d.finish()?;
+    b.validate(&d_prefix)?;
     Ok(b)
 }
 

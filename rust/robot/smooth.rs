@@ -3,7 +3,7 @@
 
 use super::controller::{in_box, usable_period, waited, Event, GoalController, Output};
 use super::unicycle::{Command, Limits, Pose, RateLimiter};
-use crate::error::{non_negative, positive, CoreError, CoreResult};
+use crate::error::{non_negative, num, positive, CoreError, CoreResult};
 use crate::math::wrap;
 use std::f64::consts::TAU;
 
@@ -65,7 +65,7 @@ impl SmoothParams {
         if self.slow_range < self.stop_range {
             return Err(CoreError::invalid(
                 "robot.controller.slow_range",
-                format!("must be >= stop_range ({}), got {}", self.stop_range, self.slow_range),
+                format!("must be >= stop_range ({}), got {}", num(self.stop_range), num(self.slow_range)),
             ));
         }
         non_negative("robot.controller.wait", self.wait)?;

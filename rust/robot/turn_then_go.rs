@@ -3,7 +3,7 @@
 
 use super::controller::{in_box, waited, Event, GoalController, Output};
 use super::unicycle::{Command, Pose};
-use crate::error::{non_negative, positive, CoreError, CoreResult};
+use crate::error::{non_negative, num, positive, CoreError, CoreResult};
 use crate::math::wrap;
 use std::f64::consts::{PI, TAU};
 
@@ -44,7 +44,7 @@ impl TurnThenGoParams {
         if tol > PI {
             return Err(CoreError::invalid(
                 "robot.controller.angle_tolerance",
-                format!("must be <= pi, got {tol}"),
+                format!("must be <= pi, got {}", num(tol)),
             ));
         }
         positive("robot.controller.turn_rate", self.turn_rate)?;

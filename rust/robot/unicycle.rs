@@ -1,7 +1,7 @@
 //! The unicycle model: poses, velocity commands and their limits, exact arc integration and
 //! noisy odometry.
 
-use crate::error::{finite, non_negative, CoreError, CoreResult};
+use crate::error::{finite, non_negative, num, CoreError, CoreResult};
 use crate::math::{sin_cos, wrap};
 use std::f64::consts::TAU;
 
@@ -57,7 +57,7 @@ fn rate(field: String, v: f64) -> CoreResult<()> {
     if v > 0.0 {
         Ok(())
     } else {
-        Err(CoreError::invalid(field, format!("must be > 0 (inf for unlimited), got {v}")))
+        Err(CoreError::invalid(field, format!("must be > 0 (inf for unlimited), got {}", num(v))))
     }
 }
 
@@ -69,10 +69,10 @@ impl Limits {
         finite(&f("v_max"), self.v_max)?;
         // Every controller must be able to stop, so 0 has to be an allowed speed.
         if self.v_min > 0.0 {
-            return Err(CoreError::invalid(f("v_min"), format!("must be <= 0, got {}", self.v_min)));
+            return Err(CoreError::invalid(f("v_min"), format!("must be <= 0, got {}", num(self.v_min))));
         }
         if self.v_max <= 0.0 {
-            return Err(CoreError::invalid(f("v_max"), format!("must be > 0, got {}", self.v_max)));
+            return Err(CoreError::invalid(f("v_max"), format!("must be > 0, got {}", num(self.v_max))));
         }
         finite(&f("omega_max"), self.omega_max)?;
         rate(f("omega_max"), self.omega_max)?;

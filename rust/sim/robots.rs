@@ -2,7 +2,7 @@
 //! planner (the reference's goal barrier) or following the field continuously.
 
 use super::point::{PointSim, PointSimSpec};
-use crate::error::{check_size, try_filled, try_reserve};
+use crate::error::{check_size, num, try_filled, try_reserve};
 use crate::error::{positive, CoreError, CoreResult};
 use crate::math::{Real, Vector};
 use crate::path::AnyPath;
@@ -150,7 +150,8 @@ impl RobotSimSpec {
                 "robot.control_period",
                 format!(
                     "must be <= dt = {} (the robots are controlled at least as often as the planner steps), got {}",
-                    self.planner.dt, self.control_period
+                    num(self.planner.dt),
+                    num(self.control_period)
                 ),
             ));
         }
@@ -198,7 +199,7 @@ impl RobotSimSpec {
             if world.intersects_obstacle(b, *p) {
                 return Err(CoreError::invalid(
                     format!("robots.pose[{i}]"),
-                    format!("robot {i} starts inside an obstacle at ({}, {})", p[0], p[1]),
+                    format!("robot {i} starts inside an obstacle at ({}, {})", num(p[0]), num(p[1])),
                 ));
             }
         }

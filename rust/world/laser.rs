@@ -7,7 +7,7 @@
 //! `[range_min, range_max]` — so obstacles closer than `range_min` (or the sensor starting inside
 //! one) read `range_min`, like Stage's ranger.
 
-use crate::error::{finite, non_negative, positive, CoreError, CoreResult};
+use crate::error::{finite, non_negative, num, positive, CoreError, CoreResult};
 
 /// One laser scanner on a robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,7 +51,7 @@ impl LaserSpec {
         }
         positive("laser.fov", self.fov)?;
         if self.fov > std::f64::consts::TAU {
-            return Err(CoreError::invalid("laser.fov", format!("must be <= 2 pi, got {}", self.fov)));
+            return Err(CoreError::invalid("laser.fov", format!("must be <= 2 pi, got {}", num(self.fov))));
         }
         if self.samples == 0 {
             return Err(CoreError::invalid("laser.samples", "must be >= 1"));
@@ -61,7 +61,7 @@ impl LaserSpec {
         if self.range_max <= self.range_min {
             return Err(CoreError::invalid(
                 "laser.range_max",
-                format!("must be > laser.range_min = {}, got {}", self.range_min, self.range_max),
+                format!("must be > laser.range_min = {}, got {}", num(self.range_min), num(self.range_max)),
             ));
         }
         non_negative("laser.noise_std", self.noise_std)?;

@@ -33,7 +33,6 @@ from ._checks import (
     _mapping,
     _PicklesFields,
     _points,
-    _positive,
     _real,
     _renamed,
     _show,
@@ -54,7 +53,7 @@ EVENT_KINDS = ("goal", "arrived", "obstacle", "resumed", "stall", "collision")
 #: Stage's "erratic" robot, the default body: a 0.15 m x 0.15 m box.
 ERRATIC_SIZE = (0.15, 0.15)
 #: The odometry's seed reaches the core as a float: integers up to 2^53 stay exact.
-MAX_ODOMETRY_SEED = 2**53
+MAX_ODOMETRY_SEED = 2**64 - 1
 
 __all__ = [
     "BODY_TYPES",
@@ -232,23 +231,21 @@ class Body:
         if self.type == "box":
             if self.radius is not None:
                 raise ConfigError("robot.body.radius", "is for discs; a box takes size = [sx, sy]")
-            # Checked here: the core takes half extents and would name those, not size.
+            # The sizes' values are the core's to check (robot.body.size[i]).
             size = ERRATIC_SIZE if self.size is None else _vector("robot.body.size", self.size, 2)
-            for i, s in enumerate(size):
-                _positive(f"robot.body.size[{i}]", s)
             object.__setattr__(self, "size", size)
         else:
             if self.size is not None:
                 raise ConfigError("robot.body.size", "is for boxes; a disc takes radius")
             if self.radius is None:
                 raise ConfigError("robot.body.radius", "is required for a disc")
-            object.__setattr__(self, "radius", _positive("robot.body.radius", self.radius))
+            object.__setattr__(self, "radius", _real("robot.body.radius", self.radius))
 
     def to_core(self) -> dict[str, Any]:
-        """The body as the core takes it (boxes by half extents)."""
+        """The body as the core takes it."""
         if self.type == "box":
             assert self.size is not None
-            return {"type": "box", "half_extents": [0.5 * self.size[0], 0.5 * self.size[1]]}
+            return {"type": "box", "size": list(self.size)}
         return {"type": "disc", "radius": self.radius}
 
     def to_dict(self) -> dict[str, Any]:
@@ -302,8 +299,8 @@ class Odometry:
             object.__setattr__(self, "seed", seed)
 
     def to_core(self) -> dict[str, float]:
-        """The odometry's set fields as the core takes them (the seed as a float)."""
-        return {k: float(v) for k, v in _set_fields(self).items()}
+        """The odometry's set fields as the core takes them."""
+        return {k: v if k == "seed" else float(v) for k, v in _set_fields(self).items()}
 
     def to_dict(self) -> dict[str, Any]:
         """The ``robot.odometry`` table."""
