@@ -14,6 +14,8 @@ __all__ = [
     "Simulation",
     "World",
     "__version__",
+    "_panic_for_test",
+    "_panic_in_pool_for_test",
     "alpha",
     "auto_coordination_gain",
 ]
@@ -242,3 +244,10 @@ class RobotSimulation:
         """The current state as one row."""
     def events(self) -> tuple[NDArray[np.float64], NDArray[np.uint32], NDArray[np.uint8]]:
         """Every event so far: times, robots, kind codes."""
+
+def _panic_for_test(message: str) -> None:
+    """Panics inside the core (raises SimulationError): for the tests that prove no panic
+    crosses the binding."""
+
+def _panic_in_pool_for_test(message: str) -> None:
+    """Panics on a worker thread of a parallel run (raises SimulationError)."""
