@@ -285,6 +285,18 @@ stage = {stage}
 """
 
 
+def _selftest(action: str) -> None:
+    if action == "abort":
+        os.abort()
+    elif action == "segv":
+        os.kill(os.getpid(), signal.SIGSEGV)
+    elif action == "overrun":  # past the soft limit, in Python: a timeout
+        time.sleep(3600)
+    elif action == "hang":  # deaf to the soft limit: only the parent's hard limit stops it
+        signal.signal(signal.SIGALRM, signal.SIG_IGN)
+        time.sleep(3600)
+
+
 def run_case(case: dict[str, Any], base: Path) -> list[dict[str, Any]]:
     """Runs one case in a fresh folder under ``base``; one outcome per step."""
     import platoon
@@ -295,14 +307,17 @@ def run_case(case: dict[str, Any], base: Path) -> list[dict[str, Any]]:
     limit = float(case.get("timeout", 10.0))
     try:
         _write_files(folder, case.get("files", {}))
-        main = folder / case["main"]
-        names = {Path(n).name for n in case.get("files", {})} | {case["main"], str(main)}
+        main = folder / case.get("main", "")
+        names = {Path(n).name for n in case.get("files", {})} | {case.get("main", ""), str(main)}
         mode = case.get("mode", "scenario")
         cap = int(case.get("steps_cap", 20))
         signal.setitimer(signal.ITIMER_REAL, limit)
         start = time.perf_counter()
         try:
-            if mode == "scenario":
+            if mode == "selftest":  # the harness' own tests: die, hang or overrun
+                _selftest(case["action"])
+                results.append({"step": "selftest", "outcome": "ok", "verdict": "pass"})
+            elif mode == "scenario":
                 text = case["files"][case["main"]].get("text", "")
                 _, exc, warned, tb = _attempt(lambda: _run_scenario(main, cap))
                 res = _describe("scenario", exc, warned, tb)
@@ -311,6 +326,12 @@ def run_case(case: dict[str, Any], base: Path) -> list[dict[str, Any]]:
                 world, exc, warned, tb = _attempt(lambda: platoon.stage.load_world(main))
                 res = _describe("world", exc, warned, tb)
                 results.append(_verdict(res, exc, None, names, located=False))
+                if case.get("strict"):
+                    _, exc2, warned, tb = _attempt(
+                        lambda: platoon.stage.load_world(main, strict=True)
+                    )
+                    res = _describe("world_strict", exc2, warned, tb)
+                    results.append(_verdict(res, exc2, None, names, located=False))
                 if mode == "stage":
                     n = len(world.robots) if exc is None else 0
                     robots = (
@@ -335,7 +356,8 @@ def run_case(case: dict[str, Any], base: Path) -> list[dict[str, Any]]:
         for r in results:
             r["elapsed"] = round(elapsed, 4)
     except CaseTimeout:
-        results.append({"step": "setup", "outcome": "timeout", "verdict": "fail", "why": "timeout"})
+        why = f"CaseTimeout: past the soft limit of {limit:g} s"
+        results.append({"step": "case", "outcome": "timeout", "verdict": "fail", "why": why})
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     return results

@@ -158,7 +158,8 @@ class Worker:
             self.proc.stdin.flush()
         except (BrokenPipeError, OSError):
             pass
-        line = self._read_line(HARD_SECONDS)
+        hard = float(case.get("hard_timeout", HARD_SECONDS))
+        line = self._read_line(hard)
         if line is not None:
             return json.loads(line)["results"]
         elapsed = round(time.perf_counter() - start, 3)
@@ -166,7 +167,7 @@ class Worker:
             self.kill()
             return {
                 "outcome": "hang",
-                "why": f"no answer in {HARD_SECONDS:g} s",
+                "why": f"no answer in {hard:g} s",
                 "elapsed": elapsed,
             }
         rc = self.proc.wait()
