@@ -16,7 +16,7 @@ from . import _core
 from .config import Scenario, builtin_scenarios, load_scenario
 from .errors import ConfigError, PlatoonError, SimulationError, SimulationInterrupted
 from .metrics import DIVERGED_PATH_ERROR, summary
-from .trajectory import Trajectory, load_trajectory
+from .trajectory import COLUMNS_FILE, Trajectory, load_trajectory
 
 DEFAULT_SCENARIO = "reference-circle-3"
 
@@ -32,15 +32,18 @@ STREAM_BYTES = 1 << 30
 CSV_ROBOT_ROWS = 5_000_000
 
 
-def _write_arrays(traj: Trajectory, out: Path, streamed: bool) -> list[Path]:
-    """Saves the run's arrays (unless streamed: they are on disk) and the per-robot CSVs."""
+def _write_arrays(
+    traj: Trajectory, out: Path, streamed: bool, csv_header: bool = False
+) -> list[Path]:
+    """Saves the run's arrays (unless streamed: they are on disk), the per-robot CSVs (with a
+    header line if ``csv_header``) and ``columns.txt``, which describes their columns."""
     if streamed:
         written = [out / "frames", out / "scenario.toml"]
     else:
         traj.save(out)
         written = [out / "trajectory.npz", out / "scenario.toml"]
     if len(traj) * traj.n_robots <= CSV_ROBOT_ROWS:
-        written += traj.to_csv(out)
+        written += [*traj.to_csv(out, header=csv_header), out / COLUMNS_FILE]
     else:
         print(f"platoon: skipped the per-robot CSVs ({traj.n_robots} robots)", file=sys.stderr)
     return written
@@ -142,7 +145,7 @@ def _run(args: argparse.Namespace) -> int:
         else:
             interrupted = stop.requested
         elapsed = time.perf_counter() - start
-        written = _write_arrays(traj, out, streamed)
+        written = _write_arrays(traj, out, streamed, args.csv_header)
     if interrupted or stop.requested:
         print(
             f"platoon: interrupted after {len(traj) - 1} recorded steps; "
@@ -217,6 +220,11 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--steps", type=int, help="override the number of steps")
     run.add_argument("--integrator", choices=["euler", "rk4"], help="override the integrator")
     run.add_argument("--no-plots", action="store_true", help="skip the figures")
+    run.add_argument(
+        "--csv-header",
+        action="store_true",
+        help="start each robot CSV with a line of column names (columns.txt describes them)",
+    )
     run.add_argument(
         "--stream",
         action="store_true",

@@ -21,6 +21,8 @@ ARRAYS = ("t", "x", "w", "w_star", "repulsion", "path_error")
 ROBOT_ARRAYS = ("pose", "goal", "cmd", "scan", "scan_t")
 #: The folder of a streamed run: one .npy file per array, filled in place, and meta.json.
 FRAMES = "frames"
+#: The file beside the per-robot CSVs that says what their columns are.
+COLUMNS_FILE = "columns.txt"
 
 
 @dataclass(frozen=True, repr=False)
@@ -118,10 +120,13 @@ class Trajectory:
             fh.write(self.scenario.to_toml(resolved=True).encode("utf-8"))
         return d
 
-    def to_csv(self, directory: str | Path) -> list[Path]:
-        """One CSV per robot in the reference's log format: no header, one row per state,
-        columns x, y[, z], w, w*, phi_1, phi_2[, phi_3], six significant digits."""
+    def to_csv(self, directory: str | Path, *, header: bool = False) -> list[Path]:
+        """One CSV per robot in the reference's log format: one row per state, columns x, y[, z],
+        w, w*, phi_1, phi_2[, phi_3] (:func:`csv_columns`), six significant digits; no header
+        line unless ``header`` (then one line of the column names). Returns the CSV files;
+        ``columns.txt``, written beside them, says what each column is and its unit."""
         d = _directory(directory)
+        names = [name for name, _, _ in csv_columns(self.dim)]
         out = []
         for i in range(self.n_robots):
             cols = np.column_stack(
@@ -129,12 +134,54 @@ class Trajectory:
             )
             p = d / f"robot{i}.csv"
             with atomic_write(p) as fh:
-                np.savetxt(fh, cols, fmt="%.6g", delimiter=",")
+                np.savetxt(
+                    fh, cols, fmt="%.6g", delimiter=",", header=",".join(names) if header else "",
+                    comments="",
+                )  # fmt: skip
             out.append(p)
+        with atomic_write(d / COLUMNS_FILE) as fh:
+            fh.write(columns_text(self.dim, self.n_robots, header).encode("utf-8"))
         return out
 
 
 _ROBOT_FIELDS_UNSET = dict.fromkeys((*ROBOT_ARRAYS, "events"))
+
+
+def csv_columns(dim: int) -> list[tuple[str, str, str]]:
+    """The columns of a robot's CSV for a ``dim``-D path, as (name, unit, meaning): the
+    reference's six in 2-D (eight in 3-D)."""
+    axes = "xyz"[:dim]
+    return [
+        *((a, "m", f"position of the robot, {a}") for a in axes),
+        ("w", "rad", "the robot's virtual coordinate w along the path"),
+        ("w_star", "rad", "the virtual target w* (the same in every robot's file)"),
+        *((f"phi_{j + 1}", "m", f"path error x - f(w), {a} component") for j, a in enumerate(axes)),
+    ]
+
+
+def columns_text(dim: int, n_robots: int, header: bool = False) -> str:
+    """The content of ``columns.txt``: how the CSVs are written, then one line per column,
+    ``NUMBER NAME UNIT MEANING`` (lines starting with # are comments)."""
+    files = "robot0.csv" if n_robots == 1 else f"robot0.csv ... robot{n_robots - 1}.csv"
+    names = ",".join(name for name, _, _ in csv_columns(dim))
+    first = (
+        f"A header line of the column names comes first ({names})."
+        if header
+        else f"No header line (platoon run --csv-header adds one: {names})."
+    )
+    lines = [
+        f"# {files}: one file per robot in the reference's log format.",
+        "# One row per recorded state (the first is the initial state; their times are",
+        "# trajectory.npz's t, in s), comma-separated, six significant digits (%.6g).",
+        f"# {first}",
+        "# Robot runs: x is the robots' positions, w and w_star the planner's.",
+        "# column name unit meaning",
+    ]
+    lines += [
+        f"{k} {name} {unit} {meaning}"
+        for k, (name, unit, meaning) in enumerate(csv_columns(dim), start=1)
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def _directory(directory: str | Path) -> Path:
