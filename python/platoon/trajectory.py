@@ -9,7 +9,7 @@ import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -142,6 +142,14 @@ class Trajectory:
         with atomic_write(d / COLUMNS_FILE) as fh:
             fh.write(columns_text(self.dim, self.n_robots, header).encode("utf-8"))
         return out
+
+    def export(self, path: str | Path, format: str = "mcap", **options: Any) -> Path:
+        """Writes the run as a ROS bag at ``path``: ``format`` ``"mcap"`` (one file),
+        ``"rosbag2"`` (a folder, sqlite3) or ``"rosbag1"`` (a .bag), streamed row by row; needs
+        the ``ros`` extra. Options and topics: :func:`platoon.export.export`. Returns ``path``."""
+        from .export import export
+
+        return export(self, path, format=format, **options)
 
 
 _ROBOT_FIELDS_UNSET = dict.fromkeys((*ROBOT_ARRAYS, "events"))
