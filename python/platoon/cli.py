@@ -186,6 +186,32 @@ def _show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    from .export import FORMATS, check_out, default_out, export, require_rosbags
+
+    if args.dir is None:
+        raise ConfigError("RUN_DIR", "is required: a directory written by `platoon run`")
+    if args.format not in FORMATS:
+        raise ConfigError("--format", f"must be one of {', '.join(FORMATS)}, got {args.format!r}")
+    if args.robot_topics < 0:
+        raise ConfigError("--robot-topics", f"must be >= 0, got {args.robot_topics}")
+    require_rosbags()
+    traj = load_trajectory(args.dir)
+    out = Path(args.out) if args.out else default_out(args.dir, traj.scenario.name, args.format)
+    check_out(out, args.format, "--out")
+    print(
+        f"platoon: exporting {traj.scenario.name} ({len(traj)} rows of {traj.n_robots} robots) "
+        f"to {out} ({args.format})",
+        file=sys.stderr,
+    )
+    start = time.perf_counter()
+    export(traj, out, format=args.format, robot_topics=args.robot_topics, field="--out")
+    files = [out] if out.is_file() else [f for f in out.iterdir() if f.is_file()]
+    size = sum(f.stat().st_size for f in files)
+    print(f"wrote {out} ({size / 1e6:.1f} MB) in {time.perf_counter() - start:.2f} s")
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     import subprocess
 
@@ -252,6 +278,25 @@ def parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="print the summary of a saved run")
     show.add_argument("dir", help="a directory written by `platoon run`")
     show.set_defaults(func=_show)
+    from .export import ROBOT_TOPICS
+
+    export = sub.add_parser(
+        "export", help="write a saved run as a ROS bag (MCAP, rosbag2 or rosbag1) for Foxglove"
+    )
+    export.add_argument("dir", nargs="?", metavar="RUN_DIR", help="a directory of `platoon run`")
+    export.add_argument(
+        "--format", default="mcap", help="mcap (one file, default), rosbag2 (a folder), rosbag1"
+    )
+    export.add_argument(
+        "--out", help="the file (rosbag2: folder) to write (default: RUN_DIR/NAME.mcap, ...)"
+    )
+    export.add_argument(
+        "--robot-topics",
+        type=int,
+        default=ROBOT_TOPICS,
+        help=f"per-robot topics up to this many robots, a PoseArray beyond ({ROBOT_TOPICS})",
+    )
+    export.set_defaults(func=_export)
     return p
 
 

@@ -115,7 +115,7 @@ def export(
         )
     require_rosbags()
     out = Path(path)
-    _check_out(out, format, field)
+    check_out(out, format, field)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
@@ -145,13 +145,20 @@ def _check_format(format: str) -> None:
         raise ConfigError("format", f"must be one of {', '.join(FORMATS)}, got {format!r}")
 
 
-def _check_out(out: Path, format: str, field: str) -> None:
-    """An existing ``out`` must be what the export replaces: a file, or a rosbag2 folder."""
+def check_out(out: Path, format: str, field: str) -> None:
+    """Raises :class:`platoon.ConfigError` (naming ``field``) unless ``out`` is free or is
+    what an export replaces: a file, or for ``rosbag2`` a rosbag2 folder; and unless the
+    nearest existing folder above it is a folder (where the missing ones will be made)."""
     if format == "rosbag2":
         if out.exists() and not _is_rosbag2(out):
             raise ConfigError(field, f"{out} exists and is not a rosbag2 folder")
     elif out.exists() and not out.is_file():
         raise ConfigError(field, f"{out} exists and is not a file")
+    above = out.absolute().parent
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise ConfigError(field, f"cannot write {out}: {above} is not a directory")
 
 
 def _is_rosbag2(d: Path) -> bool:
