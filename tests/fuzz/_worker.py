@@ -214,13 +214,13 @@ def _describe(step: str, exc: BaseException | None, warned: list[str], tb: str) 
         message = str(exc)
         out |= {
             "type": type(exc).__name__,
-            "message": short(message, 400),
+            "text": short(message, 400),
             "message_len": len(message),
         }
-        for attr in ("field", "origin"):
+        for attr in ("field", "origin", "message"):
             v = getattr(exc, attr, None)
-            if v is not None:
-                out[attr] = str(v)[:400]
+            if isinstance(v, str):  # ConfigError's field, origin and message (str(e) is all)
+                out[attr] = short(v, 400)
         if out["outcome"] in ("error", "timeout"):
             out["traceback"] = tb
     return out
@@ -232,7 +232,7 @@ def _verdict(
     cls = res["outcome"]
     why = None
     if cls in ("error", "timeout"):
-        why = f"{res.get('type', cls)}: {res.get('message', '')[:200]}"
+        why = f"{res.get('type', cls)}: {res.get('text', '')[:200]}"
     elif cls == "config_error":
         why = judge_config_error(exc, doc, names, located)
     elif cls == "simulation_error" and "this is a bug" in str(exc):
@@ -389,7 +389,7 @@ def main() -> None:
                         "step": "worker",
                         "outcome": "error",
                         "type": type(exc).__name__,
-                        "message": str(exc)[:400],
+                        "text": str(exc)[:400],
                         "verdict": "fail",
                         "why": f"worker: {type(exc).__name__}: {str(exc)[:200]}",
                     }

@@ -36,7 +36,7 @@ __all__ = ["LOCATION", "TALLY", "Pool", "check", "hypothesis_settings"]
 
 #: Cases per generator in the default (CI) run, sized so that the whole fuzz suite takes about
 #: a minute on 2 cores; PLATOON_FUZZ_EXAMPLES=N runs N cases in all, split in these proportions.
-CI_CASES = {"scenario": 240, "expression": 120, "stage": 60}
+CI_CASES = {"scenario": 1000, "expression": 500, "stage": 300}
 SPLIT = {"scenario": 0.6, "expression": 0.25, "stage": 0.15}
 
 
@@ -249,16 +249,22 @@ class Pool:
 def signature(res: dict[str, Any]) -> str:
     """A failure's kind: class, exception type, field and message with numbers and names
     blotted out (so that one defect is one signature)."""
-    msg = res.get("why", "") if res.get("outcome") in ("crash", "hang") else res.get("message", "")
-    msg = re.sub(r"/tmp/\S+?/", "", msg)
-    msg = re.sub(r"'[^']*'|\"[^\"]*\"", "'_'", msg)
-    msg = re.sub(r"[-+]?\d[\d_.,]*(e[-+]?\d+)?", "N", msg)
-    field = re.sub(r"\[\d+\]", "[i]", res.get("field", ""))
-    field = re.sub(r"\S*\.(world|inc|toml):\d+:\d+", "FILE:L:C", field)
     kind = res.get("outcome")
-    if kind == "config_error":
-        kind = "config_error(" + res.get("why", "")[:40].split("'")[0] + ")"
-    return f"{kind} {res.get('type', '')} {field} {msg[:70]}".strip()
+    if kind in ("crash", "hang"):
+        return f"{kind}: {_blot(res.get('why', ''))}"
+    if kind == "config_error":  # the rule it broke, and what its message says
+        detail = _blot(res.get("message", "")).split("(")[0]
+        return f"config_error ({_blot(res.get('why', ''))[:50]}): {detail[:40]}".strip()
+    return f"{kind} {res.get('type', '')}: {_blot(res.get('text', ''))[:70]}".strip()
+
+
+def _blot(text: str) -> str:
+    """Numbers, quoted names, long runs and temporary paths blotted out of a message."""
+    text = re.sub(r"/tmp/\S+?/", "", short(text, 10_000))
+    text = re.sub(r"'[^']*'|\"[^\"]*\"", "'_'", text)
+    text = re.sub(r"(\w)\*\d+", r"\1*", text)
+    text = re.sub(r"\S*\.(world|inc|toml)(:\d+)+", "FILE:L:C", text)
+    return re.sub(r"[-+]?\d[\d_.,]*(e[-+]?\d+)?", "N", text)
 
 
 class Tally:
@@ -328,7 +334,7 @@ def _error_kind(r: dict[str, Any]) -> str:
     field = re.sub(r"\[\d+\]", "[i]", r.get("field", r.get("type", "")))
     field = re.sub(r"\S*?([^/\s]+\.(world|inc|toml|png|pgm)):\d+:\d+", r"\1:L:C", field)
     field = re.sub(r"\S*/", "", field)
-    msg = re.sub(r"[-+]?\d[\d_.,e+-]*", "N", r.get("message", "").split(": ", 1)[-1])
+    msg = re.sub(r"[-+]?\d[\d_.,e+-]*", "N", r.get("message", r.get("text", "")))
     return short(f"{field}: {msg[:40]}", 120)
 
 

@@ -341,6 +341,7 @@ def _table_at(doc: dict[str, Any], name: str) -> dict[str, Any] | None:
 @st.composite
 def mutation(draw: st.DrawFn, doc: dict[str, Any]) -> None:
     """One mutation of ``doc``, in place."""
+    doc.update(_copy(doc))  # values drawn before may be shared (sampled_from): unshare them
     kind = draw(
         st.sampled_from(
             ["drop", "replace", "replace", "set", "set", "set", "unknown", "retable", "nest",
@@ -487,6 +488,7 @@ def scenario_cases(draw: st.DrawFn) -> Case:
         draw(mutation(doc))
     huge = chance(draw, 0.1)  # keep the extreme sizes in a tenth of the cases
     if not huge:
+        doc = _copy(doc)
         _clamp(doc)
     try:
         text = dump(doc)
@@ -738,7 +740,8 @@ def stage_cases(draw: st.DrawFn) -> Case:
         st.sampled_from(["", "[laser]\nsamples = 16\n", "[robot]\ncontrol_period = 0.1\n",
                          "[laser]\nenabled = false\n", '[robot]\ncontroller = "smooth"\n'])
     )  # fmt: skip
-    return Case(mode="stage", main=main, files=files, scenario_extra=extra, steps=5)
+    strict = chance(draw, 0.3)  # also read as Stage itself would (load_world(strict=True))
+    return Case(mode="stage", main=main, files=files, scenario_extra=extra, steps=5, strict=strict)
 
 
 __all__ = ["dump", "expression_cases", "scenario_cases", "stage_cases", "toml_value"]

@@ -44,7 +44,7 @@ def mismatch(entry: dict[str, Any], res: dict[str, Any]) -> str | None:
     prefix = entry.get("field_prefix")
     if prefix is not None and not field.startswith(prefix):
         return f"expected a field starting {prefix!r}, got {field!r}"
-    text = res.get("message", "")
+    text = res.get("text", "")
     if "message_contains" in entry and entry["message_contains"] not in text:
         return f"expected {entry['message_contains']!r} in the message"
     if entry.get("message_location") and not (res.get("origin") or harness.LOCATION.search(text)):
@@ -63,5 +63,5 @@ def test_issue_10_case(pool: harness.Pool, entry: dict[str, Any]) -> None:
     harness.TALLY.add("regression", case, results)
     res = results[-1]
     problem = mismatch(entry, res)
-    shown = {k: res.get(k) for k in ("outcome", "type", "field", "origin", "message", "elapsed")}
+    shown = {k: res.get(k) for k in ("outcome", "type", "field", "origin", "text", "elapsed")}
     assert problem is None, f"{entry['id']}: {problem}; got {shown}"
