@@ -60,7 +60,7 @@ FRAME = "odom"
 #: rosbag2 metadata version written (8: read by ROS 2 Iron and later, and by rosbags).
 ROSBAG2_VERSION: Literal[8] = 8
 #: Robot-rows read and converted at once; bounds the memory of the conversion.
-BLOCK_ROBOT_ROWS = 1 << 16
+BLOCK_ROBOT_ROWS = 1 << 14
 #: A run's stamps must fit ROS time (ROS 2: int32 seconds).
 MAX_SECONDS = 2.0**31 - 1
 ROS_EXTRA = "pip install 'platoon[ros]'"
@@ -607,4 +607,5 @@ def _write(sink: _Sink, traj: Trajectory, robot_topics: int, epoch_ns: int, samp
             sink.write(rep_conn, ns, array(layout=layout, data=blk.repulsion[r]))
             sink.write(star_conn, ns, T["std_msgs/msg/Float64"](data=float(blk.w_star[r])))
             write_scans(ns)
+        del blk  # before the next block is computed, so that only one is alive at a time
     write_scans(np.iinfo(np.int64).max)
