@@ -230,7 +230,10 @@ def test_odometry_seeds_past_2_53_are_kept_whole():
 
     def poses(seed: int) -> np.ndarray:
         data = {**base, "steps": 100}
-        data["robot"] = {**data["robot"], "odometry": {"std_v": 0.05, "std_omega": 0.05, "seed": seed}}
+        data["robot"] = {
+            **data["robot"],
+            "odometry": {"std_v": 0.05, "std_omega": 0.05, "seed": seed},
+        }
         return platoon.simulate(platoon.Scenario.from_dict(data), progress=False).pose
 
     a, b = poses(2**53), poses(2**53 + 1)

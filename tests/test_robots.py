@@ -247,11 +247,13 @@ def test_robot_model_and_stage_interval(reference_dir):
     del data["robot"]["control_period"]
     data["world"] = {"stage": str(reference_dir / "simulationWorld.world")}
     sc = platoon.Scenario.from_dict(data)
-    assert sc.robot_mode.robot.control_period == pytest.approx(0.1)  # the world's interval_sim 100 ms
+    # The world's interval_sim, 100 ms.
+    assert sc.robot_mode.robot.control_period == pytest.approx(0.1)
 
 
 def test_odometry_drift_is_seeded():
     base = platoon.load_scenario("reference-robots-3").with_(steps=600, record_every=1)
+
     def with_odometry(mode, **odometry):
         robot = dataclasses.replace(mode.robot, odometry=platoon.Odometry(**odometry))
         return dataclasses.replace(mode, robot=robot)
