@@ -386,8 +386,9 @@ def stamps(t: np.ndarray, epoch_ns: int = 0) -> np.ndarray:
     return epoch_ns + np.rint(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
 
 
-def _blocks(traj: Trajectory, epoch_ns: int, goals: bool) -> Iterator[_Block]:
-    """The run's rows, a block at a time, with poses, orientations and twists computed."""
+def _blocks(traj: Trajectory, epoch_ns: int, goals: bool, twists: bool) -> Iterator[_Block]:
+    """The run's rows, a block at a time, with poses, orientations and (``twists``; zeros
+    otherwise) twists computed."""
     rows, n = len(traj), traj.n_robots
     per = max(1, BLOCK_ROBOT_ROWS // max(n, 1))
     sign = -1.0 if traj.scenario.control.speed < 0 else 1.0
@@ -404,14 +405,14 @@ def _blocks(traj: Trajectory, epoch_ns: int, goals: bool) -> Iterator[_Block]:
             linear[..., 0], angular[..., 2] = cmd[..., 0], cmd[..., 1]
         else:
             # Rows lo..hi-1 hold every pair of consecutive rows the block's twists use.
-            lo, hi = max(a - 1, 0), min(b + 1, rows)
+            lo, hi = (max(a - 1, 0), min(b + 1, rows)) if twists else (a, b)
             x = np.asarray(traj.x[lo:hi], dtype=np.float64)
             w = np.asarray(traj.w[lo:hi], dtype=np.float64)
             tangent = sign * traj.scenario.path.eval(w.ravel())[1].reshape(*w.shape, -1)
             q = tangent_quaternion(tangent)
             pos[..., : traj.dim] = x[a - lo : b - lo]
             quat = q[a - lo : b - lo]
-            if hi - lo >= 2:
+            if twists and hi - lo >= 2:
                 dt = np.diff(np.asarray(traj.t[lo:hi], dtype=np.float64))[:, None]
                 x3 = np.zeros((*x.shape[:2], 3))
                 x3[..., : traj.dim] = x
@@ -561,7 +562,8 @@ def _write(sink: _Sink, traj: Trajectory, robot_topics: int, epoch_ns: int, samp
     )
     array = T["std_msgs/msg/Float64MultiArray"]
 
-    for blk in _blocks(traj, epoch_ns, goals):
+    # PoseArrays carry no twists: their rows skip the differences (a third of the time).
+    for blk in _blocks(traj, epoch_ns, goals, twists=per_robot):
         for r in range(len(blk.ns)):
             k, ns = blk.a + r, int(blk.ns[r])
             if per_robot:
