@@ -1,9 +1,20 @@
-"""The thesis' figures of a run: paths, repulsion, neighbour gaps and path error.
+"""The figures of a run: paths, w over time, repulsion, neighbour gaps, path error, the world.
 
 Every function returns a standalone :class:`matplotlib.figure.Figure` drawn with the Agg
 canvas; nothing goes through pyplot, so no global state changes and no figures are left open.
 Long runs are thinned to at most :data:`MAX_POINTS` points per line (uniform stride, the last
 row always kept) and runs with many robots show at most :data:`MAX_ROBOT_LINES` robots' lines.
+
+Robots are told apart by a legend, colour and line style when there are few (at most
+:data:`MAX_LEGEND_ROBOTS`), and by colour alone when there are many: a colormap of each robot's
+rank along the path at the end of the run (neighbours in the final platoon get neighbouring
+colours), with a colour bar and no per-robot legend; the legend of the reference lines then
+sits above the axes, clear of the colour bar and the data.
+
+Magnitudes that converge (the path error, the gap error) are drawn on log axes, where the
+metres of the start and the centimetres or less of the steady state both read; the repulsion,
+which is signed, gets a symlog axis whose linear part holds the second half of the run,
+so that the spikes of the first seconds are compressed instead of squashing the steady state.
 """
 
 from __future__ import annotations
@@ -23,12 +34,13 @@ from matplotlib.figure import Figure
 from matplotlib.gridspec import GridSpec
 from matplotlib.lines import Line2D
 
-from .metrics import nearest_gap
+from .config import Body
+from .metrics import circular_order, nearest_gap, norm
 from .trajectory import Trajectory, atomic_write, write_error
 
 #: Most points drawn per line; longer runs are thinned with a uniform stride.
 MAX_POINTS = 5000
-#: Most robots drawn as separate lines; larger platoons show an evenly chosen subset.
+#: Most robots drawn as separate lines; larger platoons show a subset evenly spread in rank.
 MAX_ROBOT_LINES = 50
 #: Up to this many robots get a per-robot legend; more are coloured by a colormap instead.
 MAX_LEGEND_ROBOTS = 12
@@ -36,9 +48,21 @@ MAX_LEGEND_ROBOTS = 12
 PATH_SAMPLES = 4001
 #: Resolution of the PNG files written by :func:`save_figures`.
 DPI = 120
+#: A signed quantity whose early spikes exceed its settled range this many times gets a symlog
+#: axis (see :func:`spike_threshold`); runs shorter than SPIKE_SECONDS (s) never do.
+SPIKE_RATIO = 2.0
+SPIKE_SECONDS = 2.0
+#: Most robot-rows sorted to find when the order stopped changing (rows are thinned to fit).
+ORDER_ROBOT_ROWS = 2_000_000
+#: The gaps of platoons up to this size settle at d_opt itself, the reference of the gap error;
+#: longer chains compress towards their middle, and their final gaps are the reference.
+D_OPT_ROBOTS = 3
 
 _AXIS_NAMES = ("x", "y", "z")
 _CMAP = "viridis"
+#: Line styles cycled over robots (few robots), so that lines lying on each other still show.
+_LINESTYLES = ("-", "--", "-.", ":")
+_RANK_LABEL = "rank along the path at the end"
 
 
 # --------------------------------------------------------------------------- helpers
@@ -65,17 +89,55 @@ def pick_robots(n: int, max_robots: int = MAX_ROBOT_LINES) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n - 1, max_robots)).astype(int))
 
 
-def _colors(n: int) -> list[Any]:
-    """One colour per robot: qualitative for a legend, a colormap for many robots."""
-    from matplotlib import colormaps
+def final_ranks(traj: Trajectory) -> np.ndarray:
+    """Each robot's rank (N,) in the order along the path at the last row (circular order
+    starting after the largest gap on a closed path, as :func:`platoon.metrics.circular_order`)."""
+    order = circular_order(traj.w[-1:], traj.period)[0]
+    ranks = np.empty(traj.n_robots, dtype=np.int64)
+    ranks[order] = np.arange(traj.n_robots)
+    return ranks
 
+
+def shown_robots(traj: Trajectory) -> np.ndarray:
+    """The robots drawn as lines: all of few robots; of many, :data:`MAX_ROBOT_LINES` evenly
+    spread in final rank (so the colours span the colormap), listed by rank."""
+    n = traj.n_robots
+    if n <= MAX_ROBOT_LINES:
+        return np.arange(n)
+    order = np.argsort(final_ranks(traj), kind="stable")
+    return order[pick_robots(n)]
+
+
+def robot_colors(traj: Trajectory) -> np.ndarray:
+    """One RGBA colour per robot (N, 4): qualitative by index for a legend (few robots), the
+    colormap of the final rank for many."""
+    from matplotlib import colormaps
+    from matplotlib.colors import to_rgba_array
+
+    n = traj.n_robots
     if n <= MAX_LEGEND_ROBOTS:
         # tab10, then two dark ones from tab20b (not black: the reference lines are black).
         tab10 = colormaps["tab10"]
         palette = [tab10(i) for i in range(10)] + ["#393b79", "#8c6d31"]
-        return [palette[i % len(palette)] for i in range(n)]
-    cmap = colormaps[_CMAP]
-    return [cmap(i / (n - 1)) for i in range(n)]
+        return to_rgba_array([palette[i % len(palette)] for i in range(n)])
+    return np.asarray(colormaps[_CMAP](final_ranks(traj) / max(n - 1, 1)))
+
+
+def _few(traj: Trajectory) -> bool:
+    return traj.n_robots <= MAX_LEGEND_ROBOTS
+
+
+def _line_style(traj: Trajectory, colors: np.ndarray, i: int) -> dict[str, Any]:
+    """Keyword arguments of robot ``i``'s line: its colour; with few robots a label and a line
+    style of its own, with many a thin solid line."""
+    if _few(traj):
+        return {
+            "color": colors[i],
+            "linestyle": _LINESTYLES[i % len(_LINESTYLES)],
+            "linewidth": 1.2,
+            "label": f"robot {i}",
+        }
+    return {"color": colors[i], "linestyle": "-", "linewidth": 0.7, "alpha": 0.85}
 
 
 def _quiet_overflow(make: Callable[..., Figure]) -> Callable[..., Figure]:
@@ -103,6 +165,15 @@ def _shown(a: np.ndarray) -> np.ndarray:
     return np.clip(a, -PLOT_LIMIT, PLOT_LIMIT)
 
 
+def _positive(a: np.ndarray) -> np.ndarray:
+    """``a`` for a log axis: clipped as :func:`_shown`, with zeros (no error at all, which a log
+    axis cannot place) as NaN, left out of the line."""
+    a = np.array(_shown(a), dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        a[~(a > 0)] = np.nan
+    return a
+
+
 def _new_figure(figsize: tuple[float, float]) -> Figure:
     fig = Figure(figsize=figsize)
     FigureCanvasAgg(fig)
@@ -121,46 +192,65 @@ def _title(traj: Trajectory, what: str, shown: int | None = None, lines: bool = 
     return title + (f" ({'; '.join(notes)})" if notes else "")
 
 
+def _data_grid(
+    fig: Figure, traj: Trajectory, rows: int, cols: int, sharex: bool = True
+) -> tuple[list[list[Axes]], Axes | None]:
+    """A ``rows`` x ``cols`` grid of data axes and, for many robots, a narrow colour bar
+    column at the right (its axes, or None)."""
+    many = not _few(traj)
+    gs = GridSpec(rows, cols + many, figure=fig, width_ratios=(*[40] * cols, 1) if many else None)
+    grid: list[list[Axes]] = []
+    first: Axes | None = None
+    for r in range(rows):
+        line = []
+        for c in range(cols):
+            ax = fig.add_subplot(gs[r, c], sharex=first if sharex else None)
+            first = first or ax
+            line.append(ax)
+        grid.append(line)
+    cax = fig.add_subplot(gs[:, cols]) if many else None
+    return grid, cax
+
+
 def _finish(
     fig: Figure,
     traj: Trajectory,
     what: str,
     shown: int | None,
-    legend_axes: Axes | None,
-    colorbar_axes: Axes | Sequence[Axes] | None = None,
+    axes: Sequence[Axes] = (),
     cax: Axes | None = None,
-    colorbar_location: str = "right",
     lines: bool = False,
 ) -> Figure:
-    """Title, the per-robot legend (few robots) or a colorbar of robot index (many), layout."""
+    """Title, legend and colour bar, layout.
+
+    Few robots: one legend of the robots and the reference lines, outside the data at the
+    right. Many robots: the colour bar of the final rank in ``cax`` and a one-row legend of
+    the reference lines above the last axes (never at the right, where the colour bar is)."""
     fig.suptitle(_title(traj, what, shown, lines))
-    many = traj.n_robots > MAX_LEGEND_ROBOTS
-    if many and (cax is not None or colorbar_axes is not None):
+    if cax is not None:
         sm = ScalarMappable(norm=Normalize(0, traj.n_robots - 1), cmap=_CMAP)
-        if cax is not None:
-            fig.colorbar(sm, cax=cax, label="robot index")
-            cax.set_label("<colorbar>")  # as colorbars made with ``ax=`` are labelled
+        fig.colorbar(sm, cax=cax, label=_RANK_LABEL)
+        cax.set_label("<colorbar>")  # as colorbars made with ``ax=`` are labelled
+    handles: list[Any] = []
+    labels: list[str] = []
+    for ax in axes:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in labels:
+                handles.append(h)
+                labels.append(label)
+    if handles and axes:
+        if _few(traj):
+            axes[-1].legend(
+                handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0),
+                fontsize="small", borderaxespad=0.0,
+            )  # fmt: skip
         else:
-            fig.colorbar(
-                sm,
-                ax=colorbar_axes,
-                label="robot index",
-                location=colorbar_location,
-                fraction=0.05,
-                pad=0.1 if colorbar_location == "bottom" else 0.02,
-            )
-    if legend_axes is not None:
-        handles, _ = legend_axes.get_legend_handles_labels()
-        if handles:
-            legend_axes.legend(
-                loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", borderaxespad=0.0
-            )
+            axes[-1].legend(
+                handles, labels, loc="lower right", bbox_to_anchor=(1.0, 1.01),
+                ncol=len(handles), fontsize="small", borderaxespad=0.0, frameon=False,
+            )  # fmt: skip
     fig.tight_layout()
     return fig
-
-
-def _robot_label(traj: Trajectory, i: int) -> str | None:
-    return f"robot {i}" if traj.n_robots <= MAX_LEGEND_ROBOTS else None
 
 
 def _desired_path(traj: Trajectory) -> np.ndarray:
@@ -177,6 +267,99 @@ def _desired_path(traj: Trajectory) -> np.ndarray:
     return traj.scenario.path.eval(w)[0]
 
 
+def wrap(a: np.ndarray, period: float | None) -> np.ndarray:
+    """``a`` wrapped to (-period/2, period/2] (unchanged on an open path: ``period`` None)."""
+    if period is None:
+        return np.asarray(a, dtype=np.float64)
+    half = period / 2
+    return half - np.mod(half - np.asarray(a, dtype=np.float64), period)
+
+
+def w_offsets(traj: Trajectory, rows: np.ndarray | None = None) -> np.ndarray:
+    """w_i - w* (S, N) at ``rows`` (default all), rad, wrapped to (-period/2, period/2] on a
+    closed path: where each robot sits relative to the target."""
+    rows = np.arange(len(traj)) if rows is None else rows
+    return wrap(traj.w[rows] - traj.w_star[rows, None], traj.period)
+
+
+def _break_wraps(
+    t: np.ndarray, y: np.ndarray, period: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``t``, ``y`` with a NaN put between rows where a wrapped ``y`` jumps across the ends of
+    its interval, so that the line breaks there instead of crossing the axes."""
+    if period is None or len(y) < 2:
+        return t, y
+    jumps = np.nonzero(np.abs(np.diff(y)) > period / 2)[0] + 1
+    if not jumps.size:
+        return t, y
+    return np.insert(t.astype(np.float64), jumps, np.nan), np.insert(y, jumps, np.nan)
+
+
+def order_fixed_since(traj: Trajectory) -> float | None:
+    """The time from which the robots' order along the path stays as at the end (who follows
+    whom, circularly on a closed path), to the resolution of rows thinned to
+    :data:`ORDER_ROBOT_ROWS` robot-rows; None when the order changes at the last row."""
+    n = traj.n_robots
+    if n < 2 or len(traj) < 2:
+        return float(traj.t[0])
+    rows = thin_rows(len(traj), max(2, min(MAX_POINTS, ORDER_ROBOT_ROWS // n)))
+    w = traj.w[rows]
+    period = traj.period
+    if period is not None:
+        w = np.mod(w, period)
+    order = np.argsort(w, axis=1, kind="stable")
+    if period is None:
+        same = np.all(order == order[-1], axis=1)
+    else:
+        succ = np.empty_like(order)
+        np.put_along_axis(succ, order, np.roll(order, -1, axis=1), axis=1)
+        same = np.all(succ == succ[-1], axis=1)
+    differs = np.nonzero(~same)[0]
+    if not differs.size:
+        return float(traj.t[0])
+    last = differs[-1]
+    return None if last == len(rows) - 1 else float(traj.t[rows[last + 1]])
+
+
+def gap_reference(traj: Trajectory) -> tuple[np.ndarray, str]:
+    """The equilibrium nearest-neighbour gap of each robot (N,), rad, that the gap error is
+    measured from, and its name: d_opt for platoons of at most :data:`D_OPT_ROBOTS` robots
+    (they settle there: the built-in 2- and 3-robot circles end within 1e-10 deg of it); for
+    longer chains, which compress towards their middle (circle-11 ends between 7.25 and 10.6
+    deg for a d_opt of 10), each robot's nearest gap at the last row, the settled values."""
+    if traj.n_robots <= D_OPT_ROBOTS:
+        return np.full(traj.n_robots, traj.scenario.spacing.d_opt), "d_opt"
+    return nearest_gap(traj.w[-1:], traj.period)[0], "final gap"
+
+
+def median_path_error(traj: Trajectory, rows: np.ndarray | None = None) -> np.ndarray:
+    """The median over all robots of |x - f(w)| (m) at ``rows`` (default all), computed in
+    blocks of rows so that a large platoon needs no (S, N) temporary."""
+    rows = np.arange(len(traj)) if rows is None else rows
+    out = np.empty(len(rows))
+    step = max(1, 4_000_000 // max(1, traj.n_robots * traj.dim))
+    for k in range(0, len(rows), step):
+        block = rows[k : k + step]
+        out[k : k + step] = np.median(norm(traj.path_error[block], axis=2), axis=1)
+    return out
+
+
+def spike_threshold(t: np.ndarray, y: np.ndarray) -> float | None:
+    """The linear range of a symlog axis for ``y`` (rows, lines) over time ``t``: the largest
+    |y| over the second half of the run (the settled regime), when the transient's spikes
+    exceed it :data:`SPIKE_RATIO`-fold; None (a linear axis) when they do not, or when the run
+    is too short (under :data:`SPIKE_SECONDS`) or the second half is all zero."""
+    if len(t) < 4 or t[-1] - t[0] < SPIKE_SECONDS:
+        return None
+    a = np.abs(_shown(np.asarray(y, dtype=np.float64)))
+    late = t >= t[0] + 0.5 * (t[-1] - t[0])
+    settled = float(np.nanmax(a[late], initial=0.0))
+    peak = float(np.nanmax(a, initial=0.0))
+    if not settled > 0 or not peak > SPIKE_RATIO * settled:
+        return None
+    return settled
+
+
 # --------------------------------------------------------------------------- figures
 
 
@@ -188,21 +371,22 @@ def paths_figure(traj: Trajectory) -> Figure:
     three_d = dim == 3
     fig = _new_figure((8.0, 6.5) if three_d else (8.0, 6.0))
     ax: Any = fig.add_subplot(projection="3d") if three_d else fig.add_subplot()
-    colors = _colors(n)
+    colors = robot_colors(traj)
     rows = thin_rows(len(traj))
-    robots = pick_robots(n)
+    robots = shown_robots(traj)
 
     f = _desired_path(traj)
     for i in robots:
-        ax.plot(*_shown(traj.x[rows, i, :]).T, color=colors[i], linewidth=1.0,
-                label=_robot_label(traj, i))  # fmt: skip
+        ax.plot(*_shown(traj.x[rows, i, :]).T, **_line_style(traj, colors, i))
     # Drawn after (over) the robots' lines so that it stays visible once they have converged.
     ax.plot(*f.T, color="black", linestyle="--", linewidth=1.0, label="desired path", zorder=2.5)
     # Start and end of every robot (all of them, even when only a subset's lines are drawn).
     start, end = _shown(traj.x[0]), _shown(traj.x[-1])
     size = 36 if n <= MAX_ROBOT_LINES else 10
     ax.scatter(*start.T, facecolors="none", edgecolors=colors, marker="o", s=size, zorder=3)
-    ax.scatter(*end.T, c=colors, marker="o", s=size, edgecolors="black", linewidths=0.4, zorder=4)
+    # Black rims tell few dots apart; on thousands they would hide the colours.
+    rim = "black" if n <= MAX_ROBOT_LINES else "none"
+    ax.scatter(*end.T, c=colors, marker="o", s=size, edgecolors=rim, linewidths=0.4, zorder=4)
     # Legend entries for the markers (proxies, not drawn on the axes).
     proxies = [
         Line2D([], [], linestyle="none", marker="o", markerfacecolor="none",
@@ -217,108 +401,174 @@ def paths_figure(traj: Trajectory) -> Figure:
         ax.set_zlabel("z [m]")
     ax.set_aspect("equal", adjustable="datalim" if not three_d else "box")
     ax.grid(True, alpha=0.3)
-    # Outside on the right in 2-D; tight_layout ignores 3-D axes' outside artists, so there
-    # the legend goes into the axes' empty upper-left corner.
-    ax.legend(
-        handles=[handles[-1], *handles[:-1], *proxies],
-        loc="upper left",
-        bbox_to_anchor=(0.0, 1.0) if three_d else (1.02, 1.0),
-        fontsize="small",
-        borderaxespad=0.0,
-    )
-    return _finish(
-        fig,
-        traj,
-        "robots' paths",
-        len(robots),
-        None,
-        colorbar_axes=ax,
-        colorbar_location="bottom",
-        lines=True,
-    )
+    # Few robots: outside on the right in 2-D (tight_layout ignores 3-D axes' outside artists,
+    # so there the legend goes into the axes' empty upper-left corner). Many: the colour bar
+    # is below, and the legend of the desired path and markers goes above the axes.
+    if _few(traj):
+        ax.legend(
+            handles=[handles[-1], *handles[:-1], *proxies],
+            loc="upper left",
+            bbox_to_anchor=(0.0, 1.0) if three_d else (1.02, 1.0),
+            fontsize="small",
+            borderaxespad=0.0,
+        )
+    else:
+        ax.legend(
+            handles=[handles[-1], *proxies], loc="lower right", bbox_to_anchor=(1.0, 1.01),
+            ncol=3, fontsize="small", borderaxespad=0.0, frameon=False,
+        )  # fmt: skip
+        sm = ScalarMappable(norm=Normalize(0, n - 1), cmap=_CMAP)
+        fig.colorbar(sm, ax=ax, label=_RANK_LABEL, location="bottom", fraction=0.05, pad=0.1)
+    return _finish(fig, traj, "robots' paths", len(robots), (), lines=True)
+
+
+@_quiet_overflow
+def w_figure(traj: Trajectory) -> Figure:
+    """Where each robot sits relative to the target: w_i - w* over time (rad), wrapped to
+    (-period/2, period/2] on a closed path (a line breaks where it wraps), with the time from
+    which the order along the path stays fixed. Many robots are coloured by final rank, so the
+    order emerging shows as the colours sorting themselves."""
+    fig = _new_figure((9.0, 4.5))
+    grid, cax = _data_grid(fig, traj, 1, 1)
+    ax = grid[0][0]
+    colors = robot_colors(traj)
+    rows = thin_rows(len(traj))
+    robots = shown_robots(traj)
+    t = traj.t[rows]
+    period = traj.period
+    rel = _shown(w_offsets(traj, rows)[:, robots])
+    for k, i in enumerate(robots):
+        ax.plot(*_break_wraps(t, rel[:, k], period), **_line_style(traj, colors, i))
+    ax.axhline(0.0, color="black", linewidth=0.8, label="w* (the target)")
+    fixed = order_fixed_since(traj)
+    if fixed is not None and fixed > traj.t[0]:
+        ax.axvline(fixed, color="0.35", linestyle=":", linewidth=1.5,
+                   label=f"order fixed from t = {fixed:.4g} s")  # fmt: skip
+    if period is not None:
+        ax.set_ylim(-period / 2, period / 2)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("w - w* [rad]" + (", wrapped" if period is not None else ""))
+    ax.grid(True, alpha=0.3)
+    return _finish(fig, traj, "w relative to the target w*", len(robots), [ax], cax)
 
 
 @_quiet_overflow
 def repulsion_figure(traj: Trajectory) -> Figure:
-    """The repulsion term Kw D mu_i of each robot over time."""
-    n = traj.n_robots
+    """The repulsion term Kw D mu_i of each robot over time; on a symlog axis, linear over the
+    range of the run's second half, when the start's spikes exceed that (:func:`spike_threshold`)."""
     fig = _new_figure((9.0, 4.5))
-    ax = fig.add_subplot()
-    colors = _colors(n)
+    grid, cax = _data_grid(fig, traj, 1, 1)
+    ax = grid[0][0]
+    colors = robot_colors(traj)
     rows = thin_rows(len(traj))
-    robots = pick_robots(n)
+    robots = shown_robots(traj)
     t = traj.t[rows]
-    for i in robots:
-        ax.plot(t, traj.repulsion[rows, i], color=colors[i], linewidth=1.0,
-                label=_robot_label(traj, i))  # fmt: skip
+    rep = _shown(traj.repulsion[np.ix_(rows, robots)])
+    for k, i in enumerate(robots):
+        ax.plot(t, rep[:, k], **_line_style(traj, colors, i))
+    linthresh = spike_threshold(t, rep)
+    if linthresh is not None:
+        from matplotlib.ticker import FormatStrFormatter, SymmetricalLogLocator
+
+        ax.set_yscale("symlog", linthresh=linthresh, linscale=2.0)
+        ax.yaxis.set_major_locator(
+            SymmetricalLogLocator(base=10, linthresh=linthresh, subs=(1.0, 2.0, 5.0))
+        )
+        ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.axhspan(-linthresh, linthresh, color="0.5", alpha=0.06, linewidth=0)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("repulsion Kw D mu [rad/s]")
+    ax.set_ylabel(
+        "repulsion Kw D mu [rad/s]"
+        + (f"\n(symlog: linear within ±{linthresh:.3g})" if linthresh is not None else "")
+    )
     ax.grid(True, alpha=0.3)
-    return _finish(fig, traj, "repulsion", len(robots), ax, colorbar_axes=ax)
+    return _finish(fig, traj, "repulsion", len(robots), [ax], cax)
 
 
 @_quiet_overflow
 def gaps_figure(traj: Trajectory) -> Figure:
     """Each robot's distance in w to its nearest neighbour over time, in degrees, against
-    d_opt (dashed) and the neighbourhood radius R (dotted)."""
+    d_opt (dashed) and the neighbourhood radius R (dotted); beside it, on a log axis, its
+    distance from the equilibrium gap (:func:`gap_reference`)."""
     n = traj.n_robots
-    fig = _new_figure((9.0, 4.5))
-    ax = fig.add_subplot()
     if n < 2:
+        fig = _new_figure((9.0, 4.5))
+        ax = fig.add_subplot()
         ax.text(0.5, 0.5, "one robot: no neighbours", ha="center", va="center",
                 transform=ax.transAxes, fontsize="large")  # fmt: skip
         ax.set_axis_off()
-        return _finish(fig, traj, "nearest-neighbour gaps", None, None)
-    colors = _colors(n)
+        return _finish(fig, traj, "nearest-neighbour gaps", None)
+    fig = _new_figure((13.0, 4.5))
+    grid, cax = _data_grid(fig, traj, 1, 2)
+    ax, err_ax = grid[0]
+    colors = robot_colors(traj)
     rows = thin_rows(len(traj))
-    robots = pick_robots(n)
+    robots = shown_robots(traj)
     t = traj.t[rows]
-    gaps = _shown(np.degrees(nearest_gap(traj.w[rows], traj.period)[:, robots]))
+    near = nearest_gap(traj.w[rows], traj.period)[:, robots]
+    gaps = _shown(np.degrees(near))
+    ref, ref_name = gap_reference(traj)
+    err = _positive(np.degrees(np.abs(near - ref[robots])))
     for k, i in enumerate(robots):
-        ax.plot(t, gaps[:, k], color=colors[i], linewidth=1.0, label=_robot_label(traj, i))
+        style = _line_style(traj, colors, i)
+        ax.plot(t, gaps[:, k], **style)
+        err_ax.plot(t, err[:, k], **style)
     sp = traj.scenario.spacing
     ax.axhline(np.degrees(sp.d_opt), color="black", linestyle="--", linewidth=1.2, label="d_opt")
     if sp.R is not None:
         ax.axhline(np.degrees(sp.R), color="gray", linestyle=":", linewidth=1.5, label="R")
-    ax.set_xlabel("time [s]")
     ax.set_ylabel("nearest-neighbour gap in w [deg]")
-    ax.grid(True, alpha=0.3)
-    return _finish(fig, traj, "nearest-neighbour gaps", len(robots), ax, colorbar_axes=ax)
+    err_ax.set_yscale("log")
+    err_ax.set_ylabel(f"|gap - {ref_name}| [deg]")
+    for a in (ax, err_ax):
+        a.set_xlabel("time [s]")
+        a.grid(True, alpha=0.3)
+    err_ax.grid(True, which="minor", alpha=0.1)
+    if ref_name == "final gap" and not _gaps_settled(traj, ref):
+        err_ax.text(0.02, 0.02, "gaps still changing at the end: the final gaps are no "
+                    "equilibrium", transform=err_ax.transAxes, fontsize="small", color="0.3")  # fmt: skip
+    return _finish(fig, traj, "nearest-neighbour gaps", len(robots), [ax, err_ax], cax)
+
+
+def _gaps_settled(traj: Trajectory, final: np.ndarray, tail: float = 0.2) -> bool:
+    """Whether every nearest gap at the start of the last ``tail`` of rows is within 2% of
+    d_opt of its final value (``final``; the tolerance of :func:`platoon.metrics.summary`)."""
+    first_tail = min(len(traj) - 1, int(len(traj) * (1 - tail)))
+    then = nearest_gap(traj.w[first_tail : first_tail + 1], traj.period)[0]
+    return bool(np.all(np.abs(then - final) <= 0.02 * traj.scenario.spacing.d_opt))
 
 
 @_quiet_overflow
 def path_error_figure(traj: Trajectory) -> Figure:
-    """The path error x - f(w) per axis over time: one subplot per axis, shared time axis."""
-    n, dim = traj.n_robots, traj.dim
-    many = n > MAX_LEGEND_ROBOTS
-    fig = _new_figure((9.0, 2.4 * dim + 1.0))
-    if many:
-        gs = GridSpec(dim, 2, figure=fig, width_ratios=(40, 1))
-        cax = fig.add_subplot(gs[:, 1])
-    else:
-        gs = GridSpec(dim, 1, figure=fig)
-        cax = None
-    axes: list[Axes] = []
-    for j in range(dim):
-        axes.append(fig.add_subplot(gs[j, 0], sharex=axes[0] if axes else None))
-    colors = _colors(n)
+    """The distance to the path |x - f(w)| of each robot over time on a log axis (thin lines)
+    and its median over all robots (bold black)."""
+    n = traj.n_robots
+    fig = _new_figure((9.0, 4.8))
+    grid, cax = _data_grid(fig, traj, 1, 1)
+    ax = grid[0][0]
+    colors = robot_colors(traj)
     rows = thin_rows(len(traj))
-    robots = pick_robots(n)
+    robots = shown_robots(traj)
     t = traj.t[rows]
-    for j, ax in enumerate(axes):
-        for i in robots:
-            ax.plot(t, _shown(traj.path_error[rows, i, j]), color=colors[i], linewidth=1.0,
-                    label=_robot_label(traj, i) if j == 0 else None)  # fmt: skip
-        ax.set_ylabel(f"error in {_AXIS_NAMES[j]} [m]")
-        ax.grid(True, alpha=0.3)
-        if j < dim - 1:
-            ax.tick_params(labelbottom=False)
-    axes[-1].set_xlabel("time [s]")
-    return _finish(fig, traj, "path error", len(robots), axes[0], cax=cax)
+    err = _positive(norm(traj.path_error[np.ix_(rows, robots)], axis=2))
+    for k, i in enumerate(robots):
+        style = _line_style(traj, colors, i)
+        style["linewidth"] = min(style["linewidth"], 0.9)
+        ax.plot(t, err[:, k], **style)
+    median = median_path_error(traj, rows)
+    ax.plot(t, _positive(median), color="black", linewidth=2.4, zorder=3,
+            label=f"median of {n} robots (final {median[-1]:.3g} m)")  # fmt: skip
+    ax.set_yscale("log")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance to the path |x - f(w)| [m]")
+    ax.grid(True, alpha=0.3)
+    ax.grid(True, which="minor", alpha=0.1)
+    return _finish(fig, traj, "path error", len(robots), [ax], cax, lines=True)
 
 
 FIGURES: dict[str, Callable[[Trajectory], Figure]] = {
     "paths": paths_figure,
+    "w": w_figure,
     "repulsion": repulsion_figure,
     "gaps": gaps_figure,
     "path_error": path_error_figure,
@@ -352,33 +602,33 @@ def _obstacle_patches(ax: Axes, obstacles: Sequence[Any]) -> None:
             ax.plot(pts[:, 0], pts[:, 1], color="0.25", linewidth=2, zorder=1)
 
 
+def _poses(traj: Trajectory) -> np.ndarray:
+    """The robots' poses (S, N, 3) as drawn: the recorded ones, or positions with heading 0."""
+    pose = (
+        traj.pose
+        if traj.pose is not None
+        else np.concatenate([traj.x, np.zeros((*traj.x.shape[:2], 1))], axis=2)
+    )
+    return _shown(pose)
+
+
 @_quiet_overflow
 def world_figure(traj: Trajectory) -> Figure:
     """The world of a robot run: obstacles, the desired path, each robot's path with its start
     and end pose, and a cross where a robot collided."""
     mode = traj.scenario.robot_mode
     fig = _new_figure((8.0, 6.5))
-    ax = fig.add_subplot(1, 1, 1)
+    grid, cax = _data_grid(fig, traj, 1, 1)
+    ax = grid[0][0]
     _obstacle_patches(ax, mode.obstacles if mode is not None else ())
     path = _desired_path(traj)
     ax.plot(path[:, 0], path[:, 1], "k--", linewidth=1.0, label="desired path", zorder=3)
     rows = thin_rows(len(traj))
-    pose = (
-        traj.pose
-        if traj.pose is not None
-        else np.concatenate([traj.x, np.zeros((*traj.x.shape[:2], 1))], axis=2)
-    )
-    pose = _shown(pose)
-    colors = _colors(traj.n_robots)
-    for i in pick_robots(traj.n_robots):
-        ax.plot(
-            pose[rows, i, 0],
-            pose[rows, i, 1],
-            color=colors[i],
-            linewidth=1.0,
-            label=_robot_label(traj, i),
-            zorder=2,
-        )
+    pose = _poses(traj)
+    colors = robot_colors(traj)
+    robots = shown_robots(traj)
+    for i in robots:
+        ax.plot(pose[rows, i, 0], pose[rows, i, 1], zorder=2, **_line_style(traj, colors, i))
         for p, fill in ((pose[0, i], "none"), (pose[-1, i], colors[i])):
             ax.plot(p[0], p[1], "o", mfc=fill, mec=colors[i], zorder=4)
             ax.annotate("", xy=(p[0] + 0.25 * math.cos(p[2]), p[1] + 0.25 * math.sin(p[2])), xytext=(p[0], p[1]),
@@ -393,18 +643,41 @@ def world_figure(traj: Trajectory) -> Figure:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(True, alpha=0.3)
-    return _finish(fig, traj, "world", len(pick_robots(traj.n_robots)), ax, colorbar_axes=ax)
+    return _finish(fig, traj, "world", len(robots), [ax], cax)
+
+
+def _body_outline(body: Body, x: float, y: float, th: float) -> np.ndarray:
+    """The outline (K, 2) of a robot's body at pose (x, y, th): a box's corners (the first edge
+    along the heading) or a disc's polygon (48 points)."""
+    if body.type == "disc":
+        radius = float(body.radius or 0.0)
+        a = np.linspace(0.0, 2 * math.pi, 48, endpoint=False)
+        return np.column_stack([x + radius * np.cos(a), y + radius * np.sin(a)])
+    hx, hy = (0.5 * float(v) for v in body.size or (0.0, 0.0))
+    c, s_ = math.cos(th), math.sin(th)
+    local = np.array([(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)])
+    return np.column_stack([x + c * local[:, 0] - s_ * local[:, 1],
+                            y + s_ * local[:, 0] + c * local[:, 1]])  # fmt: skip
 
 
 @_quiet_overflow
 def scan_figure(traj: Trajectory, row: int = -1) -> Figure:
-    """One recorded laser scan of every robot (the last by default), as hit points in the world
-    around the robots' poses, over the obstacles."""
+    """One recorded laser scan of every robot (the last by default) over the obstacles: each
+    robot's body at its pose (patches with gid ``"body"``), its heading (an arrow, gid
+    ``"heading"``), its field of view (a translucent fan from the laser through every beam's
+    end, out to the hits or, for beams that saw nothing, to the farthest hit of the scan, gid
+    ``"fov"``) and the hit points."""
+    from matplotlib.patches import FancyArrow
+    from matplotlib.patches import Polygon as PolyPatch
+
     mode = traj.scenario.robot_mode
     fig = _new_figure((8.0, 6.5))
-    ax = fig.add_subplot(1, 1, 1)
+    grid, cax = _data_grid(fig, traj, 1, 1)
+    ax = grid[0][0]
     _obstacle_patches(ax, mode.obstacles if mode is not None else ())
-    if traj.scan is None or traj.scan_t is None or len(traj.scan_t) == 0 or mode.laser is None:
+    laser = mode.laser if mode is not None else None
+    scan, scan_t, poses = traj.scan, traj.scan_t, traj.pose
+    if scan is None or scan_t is None or poses is None or len(scan_t) == 0 or laser is None:
         ax.text(
             0.5,
             0.5,
@@ -412,47 +685,68 @@ def scan_figure(traj: Trajectory, row: int = -1) -> Figure:
             ha="center",
             transform=ax.transAxes,
         )
-        return _finish(fig, traj, "laser scan", None, None)
-    laser = mode.laser
-    t = float(traj.scan_t[row])
+        return _finish(fig, traj, "laser scan", None, (), cax)
+    assert mode is not None  # a laser means a robot run
+    body = mode.robot.body
+    t = float(scan_t[row])
     k = int(np.clip(np.searchsorted(traj.t, t), 0, len(traj) - 1))
-    samples = traj.scan.shape[2]
+    samples = scan.shape[2]
     rel = (
         np.zeros(1)
         if samples == 1
         else -0.5 * laser.fov + np.arange(samples) * laser.fov / (samples - 1)
     )
-    colors = _colors(traj.n_robots)
-    for i in pick_robots(traj.n_robots):
-        x, y, th = traj.pose[k, i]
+    robots = shown_robots(traj)
+    ranges = scan[row][robots].astype(np.float64)
+    hits = ranges < laser.range_max
+    reach = float(ranges[hits].max()) if hits.any() else min(laser.range_max, 2.0)
+    size = 2 * float(body.radius or 0.0) if body.type == "disc" else max(body.size or (0.0,))
+    colors = robot_colors(traj)
+    for j, i in enumerate(robots):
+        x, y, th = (float(v) for v in _shown(poses[k, i]))
         mx, my, mth = laser.mount
-        ox, oy = (
-            x + math.cos(th) * mx - math.sin(th) * my,
-            y + math.sin(th) * mx + math.cos(th) * my,
-        )
-        r = traj.scan[row, i].astype(float)
-        hit = r < laser.range_max
+        ox = x + math.cos(th) * mx - math.sin(th) * my
+        oy = y + math.sin(th) * mx + math.cos(th) * my
+        r, hit = ranges[j], hits[j]
         a = th + mth + rel
-        ax.plot(
-            ox + r[hit] * np.cos(a[hit]),
-            oy + r[hit] * np.sin(a[hit]),
-            ".",
-            markersize=1.5,
-            color=colors[i],
-        )
-        ax.plot(x, y, "o", color=colors[i], label=_robot_label(traj, i))
+        fan = np.where(hit, r, reach)
+        fov = np.vstack([[ox, oy], np.column_stack([ox + fan * np.cos(a), oy + fan * np.sin(a)])])
+        ax.add_patch(PolyPatch(fov, closed=True, facecolor=colors[i], alpha=0.12,
+                               edgecolor="none", zorder=1.5, gid="fov"))  # fmt: skip
+        ax.plot(ox + r[hit] * np.cos(a[hit]), oy + r[hit] * np.sin(a[hit]), ".",
+                markersize=1.5, color=colors[i], zorder=2)  # fmt: skip
+        ax.add_patch(PolyPatch(_body_outline(body, x, y, th), closed=True, facecolor=colors[i],
+                               edgecolor="black", linewidth=0.8, zorder=4, gid="body",
+                               label=f"robot {i}" if _few(traj) else None))  # fmt: skip
+        length = 1.5 * size
+        ax.add_patch(FancyArrow(x, y, length * math.cos(th), length * math.sin(th),
+                                width=0.12 * size, head_width=0.5 * size, head_length=0.5 * size,
+                                length_includes_head=True, color="black", zorder=5,
+                                gid="heading"))  # fmt: skip
     ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(True, alpha=0.3)
-    fig = _finish(fig, traj, f"laser scan at t = {t:.1f} s", len(pick_robots(traj.n_robots)), ax)
-    return fig
+    what = f"laser scan at t = {t:.1f} s ({math.degrees(laser.fov):.0f} deg field of view)"
+    return _finish(fig, traj, what, len(robots), [ax], cax)
+
+
+def figures_of(traj: Trajectory) -> dict[str, Callable[[Trajectory], Figure]]:
+    """The figures a run gets, by file name without ``.png``: :data:`FIGURES`, and for robot
+    runs ``world`` and (when scans were recorded) ``scan``."""
+    figures = dict(FIGURES)
+    if traj.pose is not None:
+        figures["world"] = world_figure
+        if traj.scan is not None and len(traj.scan):
+            figures["scan"] = scan_figure
+    return figures
 
 
 def save_figures(traj: Trajectory, directory: str | Path) -> list[Path]:
-    """Writes ``paths.png``, ``repulsion.png``, ``gaps.png`` and ``path_error.png`` into
-    ``directory`` (created if needed), and for robot runs ``world.png`` and (when scans were
-    recorded) ``scan.png``; returns their paths. A failed write (a full disk) raises
+    """Writes ``paths.png``, ``w.png``, ``repulsion.png``, ``gaps.png`` and ``path_error.png``
+    into ``directory`` (created if needed), and for robot runs ``world.png`` and (when scans
+    were recorded) ``scan.png``; returns their paths. A failed write (a full disk) raises
     :class:`platoon.SimulationError` naming the file and leaves no half file."""
     d = Path(directory)
     try:
@@ -460,12 +754,7 @@ def save_figures(traj: Trajectory, directory: str | Path) -> list[Path]:
     except OSError as e:
         raise write_error(d, e) from e
     out = []
-    figures = dict(FIGURES)
-    if traj.pose is not None:
-        figures["world"] = world_figure
-        if traj.scan is not None:
-            figures["scan"] = scan_figure
-    for name, make in figures.items():
+    for name, make in figures_of(traj).items():
         fig = make(traj)
         try:
             p = d / f"{name}.png"
