@@ -98,6 +98,8 @@ def _sizes(scenario: Scenario, plots: bool) -> tuple[int, int, int]:
 
 #: Room kept for the figures (six PNGs of a few hundred kB at most).
 FIGURE_BYTES = 4 << 20
+#: Room kept for ``--animate`` (a default GIF of a 20 s animation takes a few MB).
+ANIMATION_BYTES = 32 << 20
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -108,6 +110,7 @@ def _run(args: argparse.Namespace) -> int:
         scenario = scenario.with_(integrator=args.integrator)
     out = Path(args.out) if args.out else Path("platoon-out") / scenario.name
     est, csv, needed = _sizes(scenario, plots=not args.no_plots)
+    needed += ANIMATION_BYTES if args.animate else 0
     streamed = scenario.robot_mode is None and (
         args.stream or est > min(STREAM_BYTES, 0.4 * _available_memory())
     )
@@ -157,6 +160,10 @@ def _run(args: argparse.Namespace) -> int:
         from .plot import save_figures
 
         written += save_figures(traj, out)
+    if args.animate:
+        from .animate import default_name, save
+
+        written.append(save(traj, out / default_name()))
     figures = summary(traj)
     print(figures)
     print(f"simulated in {elapsed:.3f} s; wrote {len(written)} files to {out}:")
@@ -212,6 +219,46 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _animate(args: argparse.Namespace) -> int:
+    from .animate import DEFAULT_SIZE, check_out, default_name, frame_timing, save
+
+    if args.dir is None:
+        raise ConfigError("RUN_DIR", "is required: a directory written by `platoon run`")
+    options = {
+        "fps": _number("--fps", args.fps),
+        "speed": None if args.speed is None else _number("--speed", args.speed),
+        "trail": None if args.trail is None else _number("--trail", args.trail),
+        "scans": args.scans,
+    }
+    out = Path(args.out) if args.out else Path(args.dir) / default_name()
+    try:
+        traj = load_trajectory(args.dir)
+        check_out(out, options["fps"])
+        timing = frame_timing(traj, options["fps"], options["speed"])
+        start = time.perf_counter()
+        save(traj, out, **options)
+    except ConfigError as e:
+        # The API names its arguments; here they are the command's options.
+        if e.field in ("fps", "speed", "trail", "scans", "out"):
+            raise ConfigError(f"--{e.field}", e.message) from None
+        raise
+    w, h = DEFAULT_SIZE
+    print(
+        f"wrote {out} ({timing.frames} frames of {w}x{h} at {timing.fps:g} fps, "
+        f"{timing.speed:g}x; {out.stat().st_size / 1e6:.1f} MB) in "
+        f"{time.perf_counter() - start:.1f} s"
+    )
+    return 0
+
+
+def _number(flag: str, text: str) -> float:
+    """A command-line number, or a ConfigError naming the flag (the range is checked later)."""
+    try:
+        return float(text)
+    except ValueError:
+        raise ConfigError(flag, f"must be a number, got {text!r}") from None
+
+
 def _bench(args: argparse.Namespace) -> int:
     import subprocess
 
@@ -246,6 +293,11 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--steps", type=int, help="override the number of steps")
     run.add_argument("--integrator", choices=["euler", "rk4"], help="override the integrator")
     run.add_argument("--no-plots", action="store_true", help="skip the figures")
+    run.add_argument(
+        "--animate",
+        action="store_true",
+        help="also write animation.mp4 (animation.gif without the video extra)",
+    )
     run.add_argument(
         "--csv-header",
         action="store_true",
@@ -297,6 +349,27 @@ def parser() -> argparse.ArgumentParser:
         help=f"per-robot topics up to this many robots, a PoseArray beyond ({ROBOT_TOPICS})",
     )
     export.set_defaults(func=_export)
+    anim = sub.add_parser(
+        "animate", help="write a saved run as a video (MP4, GIF) or an HTML animation"
+    )
+    anim.add_argument("dir", nargs="?", metavar="RUN_DIR", help="a directory of `platoon run`")
+    anim.add_argument(
+        "--out", help="FILE.mp4, .gif or .html (default: RUN_DIR/animation.mp4, .gif without "
+        "the video extra)"
+    )  # fmt: skip
+    anim.add_argument("--fps", default="20", help="frames per second (default: 20)")
+    anim.add_argument(
+        "--speed",
+        help="simulated seconds per second of video (default: the run in at most 20 s, "
+        "never slower than real time)",
+    )
+    anim.add_argument(
+        "--trail", help="seconds of trail behind each robot, 0 for none (default: a quarter lap)"
+    )
+    anim.add_argument(
+        "--scans", action="store_true", help="draw the recorded laser scans: hits and beams"
+    )
+    anim.set_defaults(func=_animate)
     return p
 
 
