@@ -455,6 +455,17 @@ def test_robot_run_past_robot_topics_has_pose_arrays_of_poses_and_goals(robots3,
         assert all(quat(p.orientation).tolist() == [0, 0, 0, 1] for p in m.poses)
 
 
+def test_continuous_robot_run_has_no_goal_topics(tmp_path):
+    """In continuous mode ``goal`` holds the field's velocities, not goals: no goal topics."""
+    d = platoon.load_scenario("reference-robots-3").to_dict()
+    d["orchestration"]["mode"], d["robot"]["controller"], d["steps"] = "continuous", "field", 50
+    traj = platoon.simulate(Scenario.from_dict(d), progress=False)
+    msgs, _ = read_bag(export(traj, tmp_path, "mcap"), "mcap")
+    assert not [t for t in msgs if t.endswith("goal") or t.endswith("goals")]
+    for i in range(3):
+        check_rows(msgs, f"/robot_{i}/odom", ns_of(traj.t))
+
+
 def test_epoch_shifts_every_stamp(robots3, tmp_path):
     p = export(robots3, tmp_path, "mcap", epoch=1_700_000_000.0)
     msgs, _ = read_bag(p, "mcap")
