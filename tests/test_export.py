@@ -466,6 +466,19 @@ def test_continuous_robot_run_has_no_goal_topics(tmp_path):
         check_rows(msgs, f"/robot_{i}/odom", ns_of(traj.t))
 
 
+def test_open_path_is_sampled_over_the_run_s_w_and_w_star(tmp_path):
+    d = platoon.load_scenario("reference-circle-3").to_dict()
+    d["path"], d["steps"] = {"type": "line", "point": [0.0, 0.0], "direction": [1.0, 0.5]}, 50
+    traj = platoon.simulate(Scenario.from_dict(d), progress=False)
+    assert traj.period is None
+    msgs, _ = read_bag(export(traj, tmp_path, "rosbag1"), "rosbag1")
+    [(_, path)] = msgs["/path"]
+    lo = min(traj.w.min(), traj.w_star.min())
+    hi = max(traj.w.max(), traj.w_star.max())
+    f = traj.scenario.path.eval(np.linspace(lo, hi, 2000))[0]
+    np.testing.assert_array_equal([[p.pose.position.x, p.pose.position.y] for p in path.poses], f)
+
+
 def test_epoch_shifts_every_stamp(robots3, tmp_path):
     p = export(robots3, tmp_path, "mcap", epoch=1_700_000_000.0)
     msgs, _ = read_bag(p, "mcap")
