@@ -9,12 +9,15 @@ import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 
 from .config import Scenario
 from .errors import ConfigError, SimulationError
+
+if TYPE_CHECKING:
+    from .animate import PlatoonAnimation
 
 ARRAYS = ("t", "x", "w", "w_star", "repulsion", "path_error")
 #: The extra arrays of robot runs.
@@ -150,6 +153,18 @@ class Trajectory:
         from .export import export
 
         return export(self, path, format=format, **options)
+
+    def animate(self, out: str | Path | None = None, **options: Any) -> PlatoonAnimation:
+        """A matplotlib animation of the run (a ``FuncAnimation`` on an Agg figure; in Jupyter
+        ``HTML(anim.to_jshtml())``), also written to ``out`` (.mp4: the ``video`` extra,
+        .gif, .html) when given. Options (fps, speed, trail, scans, size):
+        :func:`platoon.animate.animate`."""
+        from .animate import animate
+
+        anim = animate(self, **options)
+        if out is not None:
+            anim.write(out)
+        return anim
 
 
 _ROBOT_FIELDS_UNSET = dict.fromkeys((*ROBOT_ARRAYS, "events"))
