@@ -251,6 +251,15 @@ def _animate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from .report import write_report
+
+    start = time.perf_counter()
+    out = write_report(args.dir, args.out, animation=args.animation)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
 def _number(flag: str, text: str) -> float:
     """A command-line number, or a ConfigError naming the flag (the range is checked later)."""
     try:
@@ -370,6 +379,18 @@ def parser() -> argparse.ArgumentParser:
         "--scans", action="store_true", help="draw the recorded laser scans: hits and beams"
     )
     anim.set_defaults(func=_animate)
+    rep = sub.add_parser(
+        "report", help="write one self-contained HTML page of a saved run (report.html)"
+    )
+    rep.add_argument("dir", metavar="RUN_DIR", help="a directory written by `platoon run`")
+    rep.add_argument("--out", help="the page to write (default: RUN_DIR/report.html)")
+    rep.add_argument(
+        "--animation",
+        choices=["auto", "video", "jshtml", "none"],
+        default="auto",
+        help="embed the animation as MP4 (video extra), jshtml, or not (default: auto)",
+    )
+    rep.set_defaults(func=_report)
     return p
 
 
