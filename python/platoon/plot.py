@@ -54,6 +54,10 @@ SPIKE_RATIO = 2.0
 SPIKE_SECONDS = 2.0
 #: Most robot-rows sorted to find when the order stopped changing (rows are thinned to fit).
 ORDER_ROBOT_ROWS = 2_000_000
+#: Most robot-rows sorted for the gaps figure (every robot's neighbours need every robot): large
+#: platoons' gap lines get fewer rows (10^4 robots: 400), never fewer than MIN_GAP_ROWS.
+GAP_ROBOT_ROWS = 4_000_000
+MIN_GAP_ROWS = 200
 #: The gaps of platoons up to this size settle at d_opt itself, the reference of the gap error;
 #: longer chains compress towards their middle, and their final gaps are the reference.
 D_OPT_ROBOTS = 3
@@ -275,11 +279,14 @@ def wrap(a: np.ndarray, period: float | None) -> np.ndarray:
     return half - np.mod(half - np.asarray(a, dtype=np.float64), period)
 
 
-def w_offsets(traj: Trajectory, rows: np.ndarray | None = None) -> np.ndarray:
-    """w_i - w* (S, N) at ``rows`` (default all), rad, wrapped to (-period/2, period/2] on a
-    closed path: where each robot sits relative to the target."""
+def w_offsets(
+    traj: Trajectory, rows: np.ndarray | None = None, robots: np.ndarray | None = None
+) -> np.ndarray:
+    """w_i - w* (S, N) at ``rows`` of ``robots`` (default all), rad, wrapped to
+    (-period/2, period/2] on a closed path: where each robot sits relative to the target."""
     rows = np.arange(len(traj)) if rows is None else rows
-    return wrap(traj.w[rows] - traj.w_star[rows, None], traj.period)
+    w = traj.w[rows] if robots is None else traj.w[np.ix_(rows, robots)]
+    return wrap(w - traj.w_star[rows, None], traj.period)
 
 
 def _break_wraps(
@@ -436,7 +443,7 @@ def w_figure(traj: Trajectory) -> Figure:
     robots = shown_robots(traj)
     t = traj.t[rows]
     period = traj.period
-    rel = _shown(w_offsets(traj, rows)[:, robots])
+    rel = _shown(w_offsets(traj, rows, robots))
     for k, i in enumerate(robots):
         ax.plot(*_break_wraps(t, rel[:, k], period), **_line_style(traj, colors, i))
     ax.axhline(0.0, color="black", linewidth=0.8, label="w* (the target)")
@@ -489,7 +496,8 @@ def repulsion_figure(traj: Trajectory) -> Figure:
 def gaps_figure(traj: Trajectory) -> Figure:
     """Each robot's distance in w to its nearest neighbour over time, in degrees, against
     d_opt (dashed) and the neighbourhood radius R (dotted); beside it, on a log axis, its
-    distance from the equilibrium gap (:func:`gap_reference`)."""
+    distance from the equilibrium gap (:func:`gap_reference`). Rows are thinned to
+    :data:`GAP_ROBOT_ROWS` robot-rows (at least :data:`MIN_GAP_ROWS` rows)."""
     n = traj.n_robots
     if n < 2:
         fig = _new_figure((9.0, 4.5))
@@ -502,7 +510,7 @@ def gaps_figure(traj: Trajectory) -> Figure:
     grid, cax = _data_grid(fig, traj, 1, 2)
     ax, err_ax = grid[0]
     colors = robot_colors(traj)
-    rows = thin_rows(len(traj))
+    rows = thin_rows(len(traj), min(MAX_POINTS, max(MIN_GAP_ROWS, GAP_ROBOT_ROWS // n)))
     robots = shown_robots(traj)
     t = traj.t[rows]
     near = nearest_gap(traj.w[rows], traj.period)[:, robots]
