@@ -39,8 +39,10 @@ from .errors import ConfigError
 from .plot import MAX_LEGEND_ROBOTS, PLOT_LIMIT, _desired_path, _obstacle_patches, robot_colors
 from .trajectory import Trajectory, atomic_write, write_error
 
-#: Frames per second unless asked otherwise.
+#: Frames per second unless asked otherwise, and the range allowed (ffmpeg's MP4 muxer
+#: refuses frames of hours).
 DEFAULT_FPS = 20.0
+MIN_FPS, MAX_FPS = 0.1, 1000.0
 #: Without ``speed``, a run lasts at most this many seconds of video (never faster than real time
 #: is slowed down: speed = max(1, duration / this)).
 DEFAULT_LENGTH = 20.0
@@ -85,6 +87,14 @@ def _positive(name: str, value: Any, *, zero: bool = False) -> float:
     return v
 
 
+def _fps(fps: Any) -> float:
+    """``fps`` checked: a number from :data:`MIN_FPS` to :data:`MAX_FPS`."""
+    v = _positive("fps", fps)
+    if not MIN_FPS <= v <= MAX_FPS:
+        raise ConfigError("fps", f"must be from {MIN_FPS:g} to {MAX_FPS:g}, got {v:g}")
+    return v
+
+
 @dataclass(frozen=True)
 class Timing:
     """When each frame is: ``fps`` frames per second of video showing ``speed`` simulated
@@ -106,7 +116,7 @@ def frame_timing(traj: Trajectory, fps: float = DEFAULT_FPS, speed: float | None
     """The frames of an animation of ``traj``: ceil(fps x duration / speed) + 1 of them, at
     ``t0 + k speed / fps`` (the last at the end of the run). ``speed`` (simulated seconds per
     second) defaults to max(1, duration / :data:`DEFAULT_LENGTH`), rounded up to two digits."""
-    fps = _positive("fps", fps)
+    fps = _fps(fps)
     t = np.asarray(traj.t, dtype=float)
     t0, t1 = float(t[0]), float(t[-1])
     duration = max(t1 - t0, 0.0)
@@ -232,7 +242,9 @@ class Scene:
 
     # ..................................................................... static parts
 
-    def _xy(self, row: int | slice, robots: np.ndarray | slice = slice(None)) -> np.ndarray:
+    def _xy(
+        self, row: int | slice | np.ndarray, robots: np.ndarray | slice = slice(None)
+    ) -> np.ndarray:
         """Positions (…, 2) of ``robots`` at ``row``: the poses' x, y in robot mode."""
         src = self.traj.pose if self.traj.pose is not None else self.traj.x
         return np.asarray(src[row, robots, :2], dtype=float)
@@ -255,7 +267,12 @@ class Scene:
                 boxes.append(_finite_bounds(np.asarray(traj.goal[int(row)], dtype=float)))
         for patch in ax.patches:
             boxes.append(
-                _finite_bounds(patch.get_path().transformed(patch.get_patch_transform()).vertices)
+                _finite_bounds(
+                    np.asarray(
+                        patch.get_path().transformed(patch.get_patch_transform()).vertices,
+                        dtype=float,
+                    )
+                )
             )
         for line in ax.lines[1:]:
             boxes.append(_finite_bounds(np.asarray(line.get_xydata(), dtype=float)))
@@ -505,9 +522,9 @@ class Scene:
         self.hits.set_offsets(pts)
         if self.colors is not None:
             owner = np.broadcast_to(np.arange(len(robots))[:, None], hit.shape)[hit]
-            self.hits.set_facecolors(self.colors[robots][owner])
+            self.hits.set_facecolor(self.colors[robots][owner])  # type: ignore[arg-type]
         else:
-            self.hits.set_facecolors("0.3")
+            self.hits.set_facecolor("0.3")
         if self.beams is not None:
             # Beams that hit something, to their hit (a missed beam would cross the whole view).
             pick = np.zeros(samples, dtype=bool)
@@ -520,7 +537,7 @@ class Scene:
             )
             self.beams.set_segments(list(np.clip(segs, -PLOT_LIMIT, PLOT_LIMIT)))
             assert self.colors is not None
-            self.beams.set_colors(self.colors[robots][who])
+            self.beams.set_color(self.colors[robots][who])  # type: ignore[arg-type]
 
     # ..................................................................... rendering
 
@@ -604,9 +621,9 @@ class PlatoonAnimation(FuncAnimation):
         animation's, ``default_mode`` to ``"loop"``; no frame is dropped at
         ``animation.embed_limit``. ``embed_frames=False`` is matplotlib's own."""
         if not embed_frames:
-            return str(super().to_jshtml(fps, embed_frames, default_mode))
+            return str(super().to_jshtml(fps, embed_frames, default_mode))  # type: ignore[arg-type]
         sc = self.scene
-        fps = sc.timing.fps if fps is None else _positive("fps", fps)
+        fps = sc.timing.fps if fps is None else _fps(fps)
         mode = default_mode or "loop"
         if (fps, mode) not in self._jshtml:
             fresh = Scene(sc.traj, sc.timing, trail=sc.trail, scans=sc.scans,
@@ -686,7 +703,7 @@ def check_out(out: str | Path, fps: float = DEFAULT_FPS) -> Path:
     ext = path.suffix.lower()
     if ext not in FORMATS:
         raise ConfigError("out", f"must end in {', '.join(FORMATS)}, got {str(out)!r}")
-    fps = _positive("fps", fps)
+    fps = _fps(fps)
     if ext == ".gif" and fps > GIF_MAX_FPS:
         raise ConfigError(
             "fps",
@@ -715,7 +732,9 @@ def _write_video(scene: Scene, path: Path) -> None:
         tmp.replace(path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
-        raise write_error(path, e) from e
+        # imageio-ffmpeg's errors carry ffmpeg's command line and output (already on stderr).
+        reason = e if e.errno is not None else OSError(str(e).splitlines()[0])
+        raise write_error(path, reason) from e
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -780,7 +799,12 @@ class _BufferHTMLWriter(HTMLWriter):
     blitted frame) rather than from a new ``savefig``; a repeated frame reuses its PNG."""
 
     def __init__(self, scene: Scene, fps: float, default_mode: str) -> None:
-        super().__init__(fps=fps, embed_frames=True, default_mode=default_mode, embed_limit=1e9)
+        super().__init__(
+            fps=fps,  # type: ignore[arg-type]  # a float works: the interval is 1000 // fps
+            embed_frames=True,
+            default_mode=default_mode,
+            embed_limit=1e9,
+        )
         self.scene = scene
         self._last = ""
 
@@ -793,7 +817,9 @@ class _BufferHTMLWriter(HTMLWriter):
         if self.scene.redrawn or not self._last:
             from PIL import Image
 
-            rgb = np.asarray(self.fig.canvas.buffer_rgba())[..., :3]
+            canvas = self.fig.canvas
+            assert isinstance(canvas, FigureCanvasAgg)
+            rgb = np.asarray(canvas.buffer_rgba())[..., :3]
             f = BytesIO()
             # 256 colours: a third of the bytes of RGB (plots have few colours), no dithering.
             frame = Image.fromarray(rgb).quantize(
