@@ -43,12 +43,12 @@ from .trajectory import Trajectory, atomic_write, write_error
 #: refuses frames of hours).
 DEFAULT_FPS = 20.0
 MIN_FPS, MAX_FPS = 0.1, 1000.0
-#: Without ``speed``, a run lasts at most this many seconds of video (never faster than real time
-#: is slowed down: speed = max(1, duration / this)).
+#: Without ``speed``, a run lasts at most this many seconds of video (a shorter run plays in
+#: real time: speed = max(1, duration / this)).
 DEFAULT_LENGTH = 20.0
 #: Without ``trail``, trails last this fraction of a lap of the target on a closed path (of
 #: the run otherwise, or at most).
-DEFAULT_TRAIL = 0.25
+DEFAULT_TRAIL = 0.1
 #: Above this many robots, robots are a scatter coloured by rank in w (no bodies, no trails).
 LARGE = 200
 #: Most robots drawn in a frame; larger platoons show an evenly spread subset.
@@ -161,8 +161,8 @@ def _size(size: Sequence[int]) -> tuple[int, int]:
 
 
 def default_trail(traj: Trajectory) -> float:
-    """Seconds of trail unless asked: a quarter of the target's lap (period / |s|) on a closed
-    path, at most a quarter of the run, at least four recorded rows."""
+    """Seconds of trail unless asked: a tenth of the target's lap (period / |s|) on a closed
+    path, at most a tenth of the run, at least four recorded rows."""
     t = np.asarray(traj.t, dtype=float)
     duration = float(t[-1] - t[0])
     s = abs(float(traj.scenario.control.speed))

@@ -373,7 +373,7 @@ def parser() -> argparse.ArgumentParser:
         "never slower than real time)",
     )
     anim.add_argument(
-        "--trail", help="seconds of trail behind each robot, 0 for none (default: a quarter lap)"
+        "--trail", help="seconds of trail behind each robot, 0 for none (default: a tenth of a lap)"
     )
     anim.add_argument(
         "--scans", action="store_true", help="draw the recorded laser scans: hits and beams"
