@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import base64
 import html
+import importlib
 import io
 import re
 import time
@@ -151,7 +152,7 @@ def _figure_pngs(traj: Trajectory, run_dir: Path | None) -> dict[str, bytes]:
 def _animation_module() -> Any:
     """:mod:`platoon.animate`, or the reason it cannot be used (a str)."""
     try:
-        from . import animate
+        animate = importlib.import_module(f"{__package__}.animate")
     except ImportError as e:
         return f"platoon.animate could not be imported ({e})"
     if not callable(getattr(animate, "animate", None)):
