@@ -34,5 +34,11 @@ ruff format --check python tests benches
 echo "== stubtest (the hand-written _core.pyi against the built module)"
 python -m mypy.stubtest platoon._core
 echo "== pytest"
+# tests/test_report.py loads report.html in Chromium: without it those tests fail (CI's .ci/run
+# installs it), unless PLATOON_SKIP_BROWSER=1 says to skip them on this machine.
+if ! command -v chromium >/dev/null 2>&1 && [ -z "${PLATOON_CHROMIUM:-}" ]; then
+    echo "   note: chromium not found; the browser tests will fail (apt-get install chromium," \
+        "or PLATOON_SKIP_BROWSER=1 to skip them)"
+fi
 python -m pytest -q tests
 python -m pytest -q --doctest-modules python/platoon
