@@ -117,15 +117,40 @@ pub fn non_negative(field: &str, v: f64) -> CoreResult<f64> {
     }
 }
 
-/// Physical memory of this machine in bytes, if known (Linux: `MemTotal` in /proc/meminfo).
+/// The memory this process may use, in bytes, if known: the machine's physical memory
+/// (`MemTotal` in /proc/meminfo), or less where a cgroup (`memory.max`) or the address-space
+/// limit (`RLIMIT_AS`, as `ulimit -v` sets) allows less.
 pub fn physical_memory() -> Option<u64> {
     static MEM: std::sync::OnceLock<Option<u64>> = std::sync::OnceLock::new();
     *MEM.get_or_init(|| {
-        let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-        let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
-        let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-        kib.checked_mul(1024)
+        let total = (|| {
+            let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+            let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
+            let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+            kib.checked_mul(1024)
+        })();
+        let cgroup = std::fs::read_to_string("/sys/fs/cgroup/memory.max").ok().and_then(|s| s.trim().parse().ok());
+        [total, cgroup, address_space_limit()].into_iter().flatten().min()
     })
+}
+
+/// The soft `RLIMIT_AS`, if one is set.
+fn address_space_limit() -> Option<u64> {
+    #[cfg(target_os = "linux")]
+    {
+        extern "C" {
+            fn getrlimit(resource: std::ffi::c_int, rlim: *mut [u64; 2]) -> std::ffi::c_int;
+        }
+        const RLIMIT_AS: std::ffi::c_int = 9;
+        let mut lim = [0u64; 2];
+        // SAFETY: getrlimit writes one `struct rlimit` (two 64-bit counts on Linux) into `lim`.
+        let ok = unsafe { getrlimit(RLIMIT_AS, &mut lim) } == 0;
+        (ok && lim[0] != u64::MAX).then_some(lim[0])
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        None
+    }
 }
 
 /// `bytes` for a person: `13.2 TB`, `512 B`.

@@ -77,7 +77,7 @@ def test_the_robot_mode_holds_dataclasses_not_dicts():
     assert isinstance(mode.robot.limits, platoon.Limits)
     assert isinstance(mode.robot.odometry, platoon.Odometry)
     assert mode.orchestration == platoon.Orchestration("goal_barrier", "planned")
-    assert mode.laser == platoon.Laser()
+    assert mode.laser == platoon.Laser(record_scan_every=10)  # the built-in records scans
     assert mode.world == platoon.World()
 
 

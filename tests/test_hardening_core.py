@@ -256,3 +256,33 @@ def test_body_sizes_are_checked_once_by_the_core_naming_the_key(body, field):
     with pytest.raises(ConfigError) as e:
         platoon.Scenario.from_dict(data)
     assert e.value.field == field and "must be > 0" in e.value.message
+
+
+def test_an_address_space_limit_counts_as_the_memory_there_is():
+    # Under `ulimit -v` (RLIMIT_AS) the checks use the limit, not the machine's memory: 10^8
+    # robots are refused by name instead of aborting in an allocation (found by the fuzz suite).
+    code = """
+import resource
+resource.setrlimit(resource.RLIMIT_AS, (3 << 30, resource.RLIM_INFINITY))
+import platoon
+from platoon.config import memory
+assert memory()[0] <= 3 << 30, memory()
+try:
+    platoon.Scenario.from_toml('''name = "many"
+[path]
+type = "circle"
+radius = 1.8
+[spacing]
+d_opt = 1e-7
+r = 5e-8
+r_top = 1e-8
+[robots]
+count = 100000000
+''')
+except platoon.ConfigError as e:
+    print(e.field, "|", e.message)
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    field, message = run.stdout.strip().split(" | ")
+    assert field == "robots.count" and "this machine has 3.221 GB" in message, message

@@ -208,6 +208,12 @@ def test_figures_of_a_run_that_blew_up_give_no_overflow_warnings(tmp_path, name)
     traj = dataclasses.replace(traj, x=traj.x * (1.5e308 / np.abs(traj.x).max()))
     assert np.isfinite(traj.x).all() and np.abs(traj.x).max() > 1e308
     files = save_figures(traj, tmp_path)
-    assert [f.name for f in files] == ["paths.png", "repulsion.png", "gaps.png", "path_error.png"]
+    assert [f.name for f in files] == [
+        "paths.png",
+        "w.png",
+        "repulsion.png",
+        "gaps.png",
+        "path_error.png",
+    ]
     assert all(f.read_bytes()[:4] == b"\x89PNG" for f in files)
     assert not list(tmp_path.glob("*.part"))

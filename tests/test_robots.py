@@ -138,7 +138,7 @@ def test_field_mode_converges_sooner_with_fewer_collisions():
             {"world": {"obstacles": [{"type": "disc", "center": [5, 5], "radius": -1}]}},
             "world.obstacles[0].radius",
         ),
-        ({"world": {"stage": "/no/such.world"}}, "/no/such.world"),
+        ({"world": {"stage": "/no/such.world"}}, "world.stage"),
         ({"robot": {"spped": 1}}, "robot.spped"),
     ],
 )

@@ -107,3 +107,15 @@ __all__ = [
     "simulate",
     "simulate_batch",
 ]
+
+#: Submodules loaded on first use (``platoon.stage.load_world`` works after ``import platoon``
+#: without every run paying for the Stage reader's import).
+_LAZY = ("animate", "export", "report", "stage")
+
+
+def __getattr__(name: str) -> object:
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'platoon' has no attribute {name!r}")

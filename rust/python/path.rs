@@ -2,6 +2,7 @@
 
 use super::convert::{array_vec, Fields};
 use super::guarded;
+use crate::error::try_filled;
 use crate::path::{AnyPath, PathSpec};
 use crate::CoreError;
 use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArrayDyn};
@@ -117,7 +118,9 @@ impl PyPath {
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
         let (w, _) = array_vec("w", &w, &[None])?;
         let (n, d) = (w.len(), self.path.dim());
-        let (mut pos, mut tan) = (vec![0.0; n * d], vec![0.0; n * d]);
+        let what = format!("f(w) and f'(w) at {n} values of w");
+        let size = n as u128 * d as u128;
+        let (mut pos, mut tan) = (try_filled(size, 0.0, "w", &what)?, try_filled(size, 0.0, "w", &what)?);
         py.detach(|| {
             guarded(|| {
                 self.path.eval_many(&w, &mut pos, &mut tan);

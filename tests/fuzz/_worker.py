@@ -79,6 +79,10 @@ def _write_files(folder: Path, files: dict[str, dict[str, str]]) -> None:
             shutil.copyfile(src if src.is_absolute() else ROOT / src, p)
 
 
+#: A long name as messages show it cut: ``kkkk... (5000 characters)``.
+CUT_NAME = re.compile(r"(.*)\.\.\. \((\d+) characters\)", re.S)
+
+
 def _first_component(field: str) -> str:
     """The first dotted component of a field: ``control`` of ``control.k[1]``, ``""`` of
     ``"".x`` (a quoted key, as the config writes keys that are not bare)."""
@@ -161,6 +165,11 @@ def judge_config_error(
     allowed = set(doc) | REQUIRED
     if ROBOT_TABLES & set(doc):
         allowed |= ROBOT_TABLES
+    cut = CUT_NAME.fullmatch(first)
+    if cut is not None:  # a long key shown cut: its start and its length
+        start, length = cut.group(1), int(cut.group(2))
+        if any(k.startswith(start) and len(k) == length for k in doc):
+            return None
     if first not in allowed:
         return f"ConfigError field {field!r} names nothing in the input (keys: {sorted(doc)})"
     from_world = located and first in ROBOT_TABLES and not _in_doc(doc, _components(field))

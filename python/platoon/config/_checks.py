@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import json
 import math
 import os
 import re
@@ -61,12 +62,28 @@ def _show(value: Any) -> str:
     return r if len(r) <= 60 else r[:57] + "..."
 
 
+#: Keys and names longer than this are shown cut in fields and messages (a 5000-character key
+#: is not echoed whole, nor looked up for a "did you mean").
+NAME_SHOWN = 40
+
+
+def _cut(name: str) -> str:
+    """``name`` whole when short, else its start and its length."""
+    if len(name) <= NAME_SHOWN:
+        return name
+    return f"{name[: NAME_SHOWN - 8]}... ({len(name)} characters)"
+
+
 def _key(prefix: str, key: str) -> str:
-    """``prefix.key``, the key quoted as TOML writes it where it is not a bare key (``""``)."""
-    return f"{prefix}.{_toml_key(key)}" if prefix else _toml_key(key)
+    """``prefix.key``, the key quoted as TOML writes it where it is not a bare key (``""``), cut
+    when long."""
+    shown = _toml_key(key) if len(key) <= NAME_SHOWN else json.dumps(_cut(key))
+    return f"{prefix}.{shown}" if prefix else shown
 
 
 def _suggest(name: str, allowed: Sequence[str]) -> str:
+    if len(name) > NAME_SHOWN:  # not a typo of anything; difflib would cost its length squared
+        return ""
     lowered = {a.lower(): a for a in allowed}
     close = difflib.get_close_matches(name.lower(), list(lowered), n=1, cutoff=0.6)
     return f"; did you mean '{lowered[close[0]]}'?" if close else ""
@@ -255,6 +272,18 @@ def memory() -> tuple[int | None, int | None]:
     total = available = None
     with contextlib.suppress(AttributeError, ValueError, OSError):
         total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    # Less where a cgroup or the address-space limit (ulimit -v) allows less, as the core counts.
+    limits = [total] if total is not None else []
+    with contextlib.suppress(OSError, ValueError), open("/sys/fs/cgroup/memory.max") as f:
+        limits.append(int(f.read().strip()))
+    with contextlib.suppress(ImportError, OSError, ValueError):
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY:
+            limits.append(soft)
+    if limits:
+        total = min(limits)
     try:  # MemAvailable counts the page cache the kernel would give back; SC_AVPHYS_PAGES not
         with open("/proc/meminfo", encoding="ascii") as f:
             for line in f:
@@ -266,6 +295,8 @@ def memory() -> tuple[int | None, int | None]:
     if available is None:
         with contextlib.suppress(AttributeError, ValueError, OSError):
             available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    if available is not None and total is not None:
+        available = min(available, total)
     return total, available
 
 

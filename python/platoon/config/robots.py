@@ -583,7 +583,10 @@ class World(_PicklesFields):
         if self.stage is None:
             return None
         from ..stage import load_world
+        from ..stage.lexer import is_file, shown
 
+        if not is_file(Path(self.stage)):
+            raise ConfigError("world.stage", f"world file not found: {shown(self.stage)}")
         return load_world(Path(self.stage))
 
     @cached_property
@@ -601,9 +604,10 @@ class World(_PicklesFields):
         for fp in sw.floorplans:
             where = _where_shape(fp, ("bitmap", "pose", "size"))
             for x0, y0, x1, y1 in fp.rectangles():
+                # Halves first: (x0 + x1) / 2 overflows for a floorplan placed at 1e308.
                 box = BoxObstacle(
-                    center=((x0 + x1) / 2, (y0 + y1) / 2),
-                    half_extents=((x1 - x0) / 2, (y1 - y0) / 2),
+                    center=(0.5 * x0 + 0.5 * x1, 0.5 * y0 + 0.5 * y1),
+                    half_extents=(0.5 * x1 - 0.5 * x0, 0.5 * y1 - 0.5 * y0),
                 )
                 out.append((box, where))
         return tuple(out)

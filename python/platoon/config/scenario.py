@@ -24,6 +24,7 @@ from ._checks import (
     MAX_ROBOTS,
     _array,
     _choice,
+    _cut,
     _fmt,
     _init,
     _int,
@@ -518,7 +519,11 @@ def builtin_scenarios() -> list[str]:
 def load_scenario(path_or_name: str | os.PathLike[str]) -> Scenario:
     """Loads a scenario from a TOML file, or a built-in one by name (see ``platoon scenarios``)."""
     p = Path(path_or_name)
-    if p.is_file():
+    try:
+        is_file = p.is_file()
+    except OSError:  # a name too long for a path, say: not a file
+        is_file = False
+    if is_file:
         try:
             text = p.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:
@@ -531,7 +536,7 @@ def load_scenario(path_or_name: str | os.PathLike[str]) -> Scenario:
         return Scenario.from_toml(text, source=f"built-in {name}")
     raise ConfigError(
         "scenario",
-        f"no file or built-in scenario named '{name}'{_suggest(name, names)} "
+        f"no file or built-in scenario named '{_cut(name)}'{_suggest(name, names)} "
         f"(built-ins: {', '.join(names)})",
     )
 

@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import ConfigError, PlatoonWarning
 from .bitmap import _read_bitmap
 from .colors import _x11_color
-from .lexer import _describe, _Lexer, _resolve_path, _Tok, _Warnings
+from .lexer import _describe, _Lexer, _resolve_path, _Tok, _Warnings, is_file, shown
 from .macros import _Expander, _Node, _suggest
 from .model import (
     _ZERO_POSE,
@@ -645,8 +645,8 @@ def load_world(path: str | os.PathLike[str], *, strict: bool = False) -> StageWo
     """
     source = Path(path)
     warn = _Warnings()
-    if not source.is_file():
-        raise ConfigError(str(source), "world file not found")
+    if not is_file(source):
+        raise ConfigError(shown(str(source)), "world file not found")
     lexer = _Lexer(source, strict, warn)
     toks = lexer.lex_file(source, (), str(source))
     items = _Parser(toks).parse()

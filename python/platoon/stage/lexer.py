@@ -65,6 +65,20 @@ class _Warnings:
         )
 
 
+def is_file(path: Path) -> bool:
+    """Whether ``path`` is a file; False for names no file can have (too long, NUL bytes), which
+    ``Path.is_file`` raises on in Python 3.11."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def shown(name: str) -> str:
+    """A file name for a message: whole when short, else its start and its length."""
+    return name if len(name) <= 80 else f"{name[:72]}... ({len(name)} characters)"
+
+
 def _resolve_path(
     name: str, top_dir: Path, from_file: Path, where: str, what: str, strict: bool, warn: _Warnings
 ) -> Path:
@@ -78,10 +92,10 @@ def _resolve_path(
         if not strict and from_file.parent != top_dir:
             cands.append(from_file.parent / p)
     cands += [Path(d) / p.name for d in os.environ.get("STAGEPATH", "").split(os.pathsep) if d]
-    found = [c for c in cands if c.is_file()]
+    found = [c for c in cands if is_file(c)]
     if not found:
-        looked = ", ".join(str(c) for c in cands)
-        raise ConfigError(where, f"{what} {name!r} not found (looked for {looked})")
+        looked = ", ".join(shown(str(c)) for c in cands)
+        raise ConfigError(where, f"{what} {shown(name)!r} not found (looked for {looked})")
     both = len(cands) > 1 and not p.is_absolute() and cands[0] in found and cands[1] in found
     if both and not cands[0].samefile(cands[1]):
         warn.add(

@@ -35,6 +35,8 @@ _MAX_NODES = 200_000
 
 
 def _suggest(name: str, choices: Sequence[str]) -> str:
+    if len(name) > 40:  # not a typo of anything; difflib would cost its length squared
+        return ""
     close = difflib.get_close_matches(name, sorted(choices), n=1, cutoff=0.75)
     return f"; did you mean {close[0]!r}?" if close else ""
 
