@@ -665,16 +665,9 @@ mod tests {
         RobotSimSpec {
             planner,
             poses,
-            obstacles: vec![],
             bodies: vec![Body::Box { half_extents: [0.01, 0.01] }],
             laser: Some(laser),
-            controller,
-            limits: Limits::default(),
-            control_period: 0.1,
-            mode,
-            odometry: OdometryNoise::default(),
-            stall: true,
-            threads: Some(1),
+            ..reference(mode, controller, vec![])
         }
     }
 
