@@ -160,7 +160,8 @@ def test_a_cave_floorplan_world_builds_and_runs(reference_dir, tmp_path):
     data["laser"]["record_scan_every"] = 10
     cave_world = platoon.World(stage=str(cave))
     boxes = [o for o in cave_world.all_obstacles if isinstance(o, platoon.BoxObstacle)]
-    assert len(boxes) == 243  # the cave's dark pixels as merged boxes (see test_stage)
+    # The cave's dark pixels as 243 merged boxes (see test_stage), then boundary 1's 4 walls.
+    assert len(boxes) == 243 + 4
     # The reference robots at (-2, -2), (-3.5, 4), (2, 3.75) are in free space in the cave?
     core = platoon._core.World(
         [o.to_dict() for o in cave_world.all_obstacles], [], np.zeros((0, 3))

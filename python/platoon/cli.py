@@ -132,6 +132,8 @@ def _run(args: argparse.Namespace) -> int:
         + (" as it goes (streamed)" if streamed else ""),
         file=sys.stderr,
     )
+    if (sensor := _stage_sensor(scenario)) is not None:
+        print(f"platoon: laser from the Stage world: {sensor}", file=sys.stderr)
     start = time.perf_counter()
     # Ctrl-C during a run too small for simulate's own handler, or while the arrays are
     # written, only sets this flag: what was computed is saved, then the status is 130.
@@ -177,6 +179,14 @@ def _run(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
+
+
+def _stage_sensor(scenario: Scenario) -> str | None:
+    """The Stage sensor a robot run's laser comes from, in words (None if none)."""
+    mode = scenario.robot_mode
+    if mode is None or mode.laser is None:
+        return None
+    return mode.world.sensor_summary
 
 
 def _scenarios(_: argparse.Namespace) -> int:

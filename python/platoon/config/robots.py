@@ -61,6 +61,7 @@ __all__ = [
     "CONTROLLER_TYPES",
     "EVENT_KINDS",
     "FEEDBACK",
+    "LASER_WORDS",
     "MODES",
     "OBSTACLE_TYPES",
     "Body",
@@ -85,6 +86,7 @@ __all__ = [
     "event_table",
     "initial_poses",
     "parse",
+    "pick_sensor",
 ]
 
 
@@ -557,8 +559,18 @@ class World(_PicklesFields):
 
     stage: str | None = None
     obstacles: tuple[Obstacle, ...] = ()
+    laser: str | None = None
 
     def __post_init__(self) -> None:
+        if self.laser is not None:
+            if not isinstance(self.laser, str) or not self.laser:
+                raise ConfigError(
+                    "world.laser",
+                    "must name one of the Stage robots' rangers (its name, its macro, or "
+                    f"'ranger:J', with [K] for sensor K), got {_show(self.laser)}",
+                )
+            if self.stage is None:
+                raise ConfigError("world.laser", "picks a ranger of the Stage world: needs stage")
         if self.stage is not None:
             if not isinstance(self.stage, (str, os.PathLike)) or not os.fspath(self.stage):
                 raise ConfigError(
@@ -603,14 +615,43 @@ class World(_PicklesFields):
                 out.append((PolygonObstacle(points=tuple(points)), where))
         for fp in sw.floorplans:
             where = _where_shape(fp, ("bitmap", "pose", "size"))
-            for x0, y0, x1, y1 in fp.rectangles():
+            walls = _where_shape(fp, ("boundary", "pose", "size"))
+            # Stage's boundary 1: four 0.01 m walls inside the size box's edges, after the map.
+            rects = [(r, where) for r in fp.rectangles()]
+            rects += [(r, walls) for r in fp.boundary_rectangles()]
+            for (x0, y0, x1, y1), at in rects:
                 # Halves first: (x0 + x1) / 2 overflows for a floorplan placed at 1e308.
                 box = BoxObstacle(
                     center=(0.5 * x0 + 0.5 * x1, 0.5 * y0 + 0.5 * y1),
                     half_extents=(0.5 * x1 - 0.5 * x0, 0.5 * y1 - 0.5 * y0),
                 )
-                out.append((box, where))
+                out.append((box, at))
         return tuple(out)
+
+    @cached_property
+    def sensor(self) -> Any:
+        """The Stage ranger sensor the laser comes from (a :class:`platoon.stage.StageLaser` of
+        the first robot), or None: ``laser`` when set, else :func:`pick_sensor`'s choice."""
+        sw = self.stage_world
+        if sw is None or not sw.robots:
+            if self.laser is not None:
+                raise ConfigError("world.laser", f"{self.stage} has no robots to carry it")
+            return None
+        return pick_sensor(sw.robots[0].lasers, self.laser)
+
+    @property
+    def sensor_summary(self) -> str | None:
+        """Which Stage sensor the laser comes from, in words (None without one)."""
+        s = self.sensor
+        if s is None:
+            return None
+        macro = f" ({s.macro})" if s.macro else ""
+        m = s.mount
+        return (
+            f"{s.name}{macro} sensor {s.sensor_index}: {s.samples} beams over "
+            f"{math.degrees(s.fov):g} deg, range [{s.range_min:g}, {s.range_max:g}] m, "
+            f"mount [{m.x:g}, {m.y:g}, {math.degrees(m.yaw):g} deg]"
+        )
 
     @property
     def all_obstacles(self) -> tuple[Obstacle, ...]:
@@ -628,10 +669,66 @@ class World(_PicklesFields):
         out: dict[str, Any] = {}
         if self.stage is not None:
             out["stage"] = self.stage
+        if self.laser is not None:
+            out["laser"] = self.laser
         if self.obstacles:
             out["obstacles"] = [o.to_dict() for o in self.obstacles]
         return out
 
+
+#: Words in a ranger's model or macro name that say it is a laser scanner (``topurg``: the
+#: Hokuyo URG; ``lms``, ``sick``: SICK's; ``hokuyo``), not a sonar or an IR ring.
+LASER_WORDS = ("laser", "lms", "sick", "hokuyo", "urg")
+
+
+def _laser_like(s: Any) -> bool:
+    names = f"{s.name.rsplit('.', 1)[-1]} {s.macro or ''}".lower()
+    return any(w in names for w in LASER_WORDS)
+
+
+def pick_sensor(sensors: Sequence[Any], choice: str | None = None) -> Any:
+    """The Stage sensor (of one robot's ``lasers``) that is its laser scan: ``choice`` when
+    given (a ranger's name, its last part such as ``ranger:1``, or its macro; ``[K]`` after it
+    picks sensor K, default 0, the one stage_ros publishes), else the sensor of a ranger whose
+    name or macro says laser (:data:`LASER_WORDS`) with the most samples, else the sensor with
+    the most samples; ties go to the first in the file. None if there are none."""
+    if choice is None:
+        if not sensors:
+            return None
+        pool = [s for s in sensors if _laser_like(s)] or list(sensors)
+        return max(pool, key=lambda s: s.samples)  # max keeps the first of equals
+    name, index = choice, 0
+    if choice.endswith("]") and "[" in choice:
+        name, _, k = choice[:-1].rpartition("[")
+        if not k.isdigit():
+            raise ConfigError("world.laser", f"[K] must be a sensor's number, got {choice!r}")
+        index = int(k)
+    matched = [
+        s for s in sensors if name in (s.name, s.name.rsplit(".", 1)[-1], s.macro)
+    ]  # fmt: skip
+    if not matched:
+        names = sorted({s.name.rsplit(".", 1)[-1] + (f" ({s.macro})" if s.macro else "")
+                        for s in sensors})  # fmt: skip
+        raise ConfigError(
+            "world.laser",
+            f"no ranger {name!r} on the first Stage robot; it has: "
+            + (", ".join(names) if names else "none"),
+        )
+    rangers = list(dict.fromkeys(s.name for s in matched))
+    if len(rangers) > 1:
+        raise ConfigError(
+            "world.laser", f"{name!r} names {len(rangers)} rangers ({', '.join(rangers)}); "
+            "use one's name, e.g. ranger:J",
+        )  # fmt: skip
+    for s in matched:
+        if s.sensor_index == index:
+            return s
+    raise ConfigError(
+        "world.laser", f"ranger {rangers[0]!r} has {len(matched)} sensors, no sensor [{index}]"
+    )
+
+
+WORLD_KEYS = tuple(f.name for f in fields(World))
 
 # --------------------------------------------------------------------------- the robot mode
 
@@ -658,7 +755,7 @@ class RobotMode(_PicklesFields):
         if self.laser is not None:
             object.__setattr__(self, "laser", _laser(self.laser))
         if not isinstance(self.world, World):
-            world = _take(_mapping("world", self.world), "world", ["stage", "obstacles"])
+            world = _take(_mapping("world", self.world), "world", WORLD_KEYS)
             object.__setattr__(self, "world", World(**world))
 
     @property
@@ -685,8 +782,9 @@ class RobotMode(_PicklesFields):
             r0 = robots[0]
             if self.robot.body.size == (r0.size.x, r0.size.y):
                 out["robot.body"] = _where(r0, "size")
-            if r0.lasers and self.laser is not None:
-                out |= _laser_origins(r0.lasers[0], self.laser)
+            sensor = self.world.sensor
+            if sensor is not None and self.laser is not None:
+                out |= _laser_origins(sensor, self.laser)
         if x0 is not None:
             for i, r in enumerate(robots[: len(x0)]):
                 if (float(x0[i][0]), float(x0[i][1])) == (r.pose.x, r.pose.y):
@@ -718,9 +816,11 @@ class RobotMode(_PicklesFields):
 
 def _laser_origins(ranger: Any, laser: Laser) -> dict[str, str]:
     """The laser's fields that still equal the Stage ranger's, with where it wrote them."""
+    m = ranger.mount
+    stage = {"mount": (m.x, m.y, m.yaw)}
     return {
         k: w for k, w in _ranger_origins(ranger).items()
-        if getattr(laser, k[6:]) == getattr(ranger, k[6:])
+        if getattr(laser, k[6:]) == stage.get(k[6:], getattr(ranger, k[6:], None))
     }  # fmt: skip
 
 
@@ -729,7 +829,7 @@ def parse(tables: Mapping[str, Any], base: Path | None) -> tuple[RobotMode, dict
     is read from. A Stage world fills in what the tables leave out (the control period, the
     body, the laser); also returns what it says of the robots: ``{"x": (N, 2), "theta": (N,)}``
     or an empty dict."""
-    world_t = _take(_mapping("world", tables.get("world", {})), "world", ["stage", "obstacles"])
+    world_t = _take(_mapping("world", tables.get("world", {})), "world", WORLD_KEYS)
     stage = world_t.get("stage")
     if isinstance(stage, str) and stage and base is not None and not Path(stage).is_absolute():
         world_t["stage"] = str(base / stage)
@@ -766,13 +866,14 @@ def parse(tables: Mapping[str, Any], base: Path | None) -> tuple[RobotMode, dict
             if "body" not in robot_t:
                 robot_t["body"] = {"type": "box", "size": [r0.size.x, r0.size.y]}
                 origins["robot.body"] = _where(r0, "size")
-            if r0.lasers:
-                l0 = r0.lasers[0]
+            l0 = world.sensor
+            if l0 is not None:
                 at = _ranger_origins(l0)
+                m = l0.mount
                 with _located(at):
                     ranger = Laser(
                         fov=l0.fov, samples=l0.samples, range_min=l0.range_min,
-                        range_max=l0.range_max,
+                        range_max=l0.range_max, mount=(m.x, m.y, m.yaw),
                     )  # fmt: skip
                 given = (
                     {k.removesuffix("_deg") for k in laser_t}
@@ -795,6 +896,7 @@ def _ranger_origins(ranger: Any) -> dict[str, str]:
         "laser.samples": _where(ranger, "samples"),
         "laser.range_min": _where(ranger, "range_min", "range"),
         "laser.range_max": _where(ranger, "range_max", "range"),
+        "laser.mount": _where(ranger, "sensor.pose", "pose", "origin"),
     }
 
 
