@@ -255,7 +255,7 @@ SCHEMA: dict[str, list[str]] = {
     "orchestration": ["mode", "feedback"],
     "laser": ["enabled", "fov", "fov_deg", "samples", "range_min", "range_max", "noise_std",
               "seed", "mount", "record_scan_every"],
-    "world": ["stage", "obstacles"],
+    "world": ["stage", "obstacles", "laser"],
 }  # fmt: skip
 PATH_FIELDS: dict[str, list[str]] = {
     "circle": ["radius", "center"],
