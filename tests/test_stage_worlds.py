@@ -282,7 +282,12 @@ def test_the_run_header_names_the_sensor(tmp_path: Path, capsys: pytest.CaptureF
 def test_stage_example_world_runs(name: str) -> None:
     if not STAGE_WORLDS.is_dir():
         pytest.skip(f"Stage's example worlds are not here ({STAGE_WORLDS})")
-    sc = scenario(STAGE_WORLDS / name)
+    try:
+        sc = scenario(STAGE_WORLDS / name)
+    except ConfigError as e:
+        # Only the xfail's reason may stop these; any other error fails the test.
+        assert name in XFAIL and "starts inside an obstacle" in str(e), str(e)
+        raise
     mode = sc.robot_mode
     want = STAGE[name]
     sensor = mode.world.sensor

@@ -552,10 +552,12 @@ def _where_shape(obj: Any, props: Sequence[str]) -> str:
 
 @dataclass(frozen=True)
 class World(_PicklesFields):
-    """The ``[world]`` table: a Stage ``stage`` file (its obstacles, and floorplan bitmaps as
-    merged boxes; a scenario file also takes its robots, bodies and lasers) and/or
-    ``obstacles`` (:class:`Obstacle` objects or their tables). Every obstacle is checked by the
-    core when the world is built; those from the Stage file name where they were written."""
+    """The ``[world]`` table: a Stage ``stage`` file (its obstacles, floorplan bitmaps as merged
+    boxes and their ``boundary 1`` walls; a scenario file also takes its robots, bodies and
+    laser) and/or ``obstacles`` (:class:`Obstacle` objects or their tables); ``laser`` names
+    the Stage sensor the laser comes from (see :func:`pick_sensor`; None: its rule). Every
+    obstacle is checked by the core when the world is built; those from the Stage file name
+    where they were written."""
 
     stage: str | None = None
     obstacles: tuple[Obstacle, ...] = ()
