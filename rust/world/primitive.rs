@@ -3,7 +3,13 @@
 //!
 //! All pieces are closed sets: a ray that touches the boundary (tangent to a disc, running along
 //! an edge, through a corner) hits it, and two pieces that only touch intersect with depth 0.
-//! Solid pieces (discs, convex polygons) report distance 0 for rays starting inside them.
+//! Solid pieces (discs, convex and concave polygons) report distance 0 for rays starting inside
+//! them.
+//!
+//! A concave polygon is one piece for rays: they are cast against its boundary edges (each with
+//! its end points in a fixed order) and an exact point-in-polygon test, so a ray can only hit an
+//! edge the user drew, whatever the triangulation and the order of the vertex list. Its convex
+//! pieces serve contacts only.
 
 use super::math::{cross, V2};
 
@@ -33,6 +39,16 @@ pub enum Primitive {
         /// The two unit normals, opposite.
         normals: [V2; 2],
     },
+    /// A solid simple polygon, possibly concave: rays hit its boundary `edges`, contacts its
+    /// convex `pieces` (which cover it).
+    Polygon {
+        /// Boundary edges, each with its end points in lexicographic order.
+        edges: Box<[[V2; 2]]>,
+        /// Convex pieces covering the polygon (its triangulation).
+        pieces: Box<[Primitive]>,
+        /// Axis-aligned bounds `(lo, hi)`.
+        bounds: (V2, V2),
+    },
 }
 
 /// How two pieces overlap: `normal` is a unit vector pointing from the first piece toward the
@@ -61,6 +77,22 @@ impl Primitive {
         Primitive::Convex { vertices: vertices.into_boxed_slice(), normals }
     }
 
+    /// The solid simple polygon with vertices `ring` (in order) covered by convex `pieces`.
+    pub(crate) fn polygon_of(ring: &[V2], pieces: Vec<Primitive>) -> Self {
+        let n = ring.len();
+        let edges = (0..n)
+            .map(|i| {
+                let (a, b) = (ring[i], ring[(i + 1) % n]);
+                if (a.x, a.y) <= (b.x, b.y) {
+                    [a, b]
+                } else {
+                    [b, a]
+                }
+            })
+            .collect();
+        Primitive::Polygon { edges, pieces: pieces.into_boxed_slice(), bounds: points_bounds(ring) }
+    }
+
     /// The wall from `a` to `b` (`a != b`).
     pub(crate) fn segment(a: V2, b: V2) -> Self {
         let e = b - a;
@@ -77,6 +109,7 @@ impl Primitive {
             }
             Primitive::Convex { vertices, .. } => points_bounds(vertices),
             Primitive::Segment { ends, .. } => points_bounds(ends),
+            Primitive::Polygon { bounds, .. } => *bounds,
         }
     }
 
@@ -86,6 +119,7 @@ impl Primitive {
             Primitive::Disc { .. } => None,
             Primitive::Convex { vertices, normals } => Some((vertices, normals)),
             Primitive::Segment { ends, normals } => Some((ends, normals)),
+            Primitive::Polygon { .. } => None,
         }
     }
 
@@ -97,6 +131,7 @@ impl Primitive {
             Primitive::Disc { center, radius } => ray_disc(o, d, *center, *radius, max),
             Primitive::Convex { vertices, normals } => ray_convex(o, d, vertices, normals, max),
             Primitive::Segment { ends, .. } => ray_segment(o, d, ends[0], ends[1], max),
+            Primitive::Polygon { edges, .. } => ray_polygon(o, d, edges, max),
         }
     }
 
@@ -121,11 +156,25 @@ impl Primitive {
                 vertices.iter().zip(normals.iter()).all(|(v, n)| n.dot(&(p - v)) <= 0.0)
             }
             Primitive::Segment { ends, .. } => point_segment(p, ends[0], ends[1]) == p,
+            Primitive::Polygon { edges, .. } => in_polygon(p, edges),
         }
     }
 
     /// How `self` and `other` overlap, or `None` if they are apart.
     pub fn overlap(&self, other: &Primitive) -> Option<Overlap> {
+        // A concave polygon overlaps as its deepest piece (the first of equal depth).
+        let deepest = |it: &mut dyn Iterator<Item = Overlap>| {
+            it.fold(None, |best: Option<Overlap>, o| match best {
+                Some(b) if b.depth >= o.depth => Some(b),
+                _ => Some(o),
+            })
+        };
+        if let Primitive::Polygon { pieces, .. } = other {
+            return deepest(&mut pieces.iter().filter_map(|p| self.overlap(p)));
+        }
+        if let Primitive::Polygon { pieces, .. } = self {
+            return deepest(&mut pieces.iter().filter_map(|p| p.overlap(other)));
+        }
         match (self, other) {
             (Primitive::Disc { center: a, radius: ra }, Primitive::Disc { center: b, radius: rb }) => {
                 disc_disc(*a, *ra, *b, *rb)
@@ -229,6 +278,66 @@ fn ray_segment(o: V2, d: V2, a: V2, b: V2, max: f64) -> Option<f64> {
         }
     };
     (t <= max).then_some(t)
+}
+
+/// The sign of the exact orientation of `c` about the line from `a` to `b` (> 0: left).
+#[inline]
+pub(crate) fn orient(a: V2, b: V2, c: V2) -> f64 {
+    let k = |p: V2| robust::Coord { x: p.x, y: p.y };
+    robust::orient2d(k(a), k(b), k(c))
+}
+
+/// Whether `p` lies in the closed polygon with boundary `edges` (ends ordered), exactly: on an
+/// edge, or inside by the crossing number of a ray towards `+x`.
+fn in_polygon(p: V2, edges: &[[V2; 2]]) -> bool {
+    let mut inside = false;
+    for &[a, b] in edges {
+        let o = orient(a, b, p);
+        if o == 0.0 && p.x >= a.x && p.x <= b.x && p.y >= a.y.min(b.y) && p.y <= a.y.max(b.y) {
+            return true;
+        }
+        // Half-open in y, so a vertex on the ray's line counts once; p left of the upward edge.
+        let (lo, hi, up) = if a.y <= b.y { (a, b, o) } else { (b, a, -o) };
+        if lo.y <= p.y && p.y < hi.y && up > 0.0 {
+            inside = !inside;
+        }
+    }
+    inside
+}
+
+/// Ray against a solid simple polygon: 0 from inside or on it, otherwise its nearest edge.
+///
+/// Which side of the ray's line a vertex lies on is computed once per vertex (the same `f64`
+/// expression for both edges that share it), so a ray cannot slip between two edges through
+/// their common vertex; a ray touching the boundary (through a corner, along an edge) hits it,
+/// as for every closed piece.
+#[inline]
+fn ray_polygon(o: V2, d: V2, edges: &[[V2; 2]], max: f64) -> Option<f64> {
+    if in_polygon(o, edges) {
+        return Some(0.0);
+    }
+    let mut best: Option<f64> = None;
+    for &[a, b] in edges {
+        let (pa, pb) = (a - o, b - o);
+        let (sa, sb) = (cross(d, pa), cross(d, pb));
+        if (sa > 0.0 && sb > 0.0) || (sa < 0.0 && sb < 0.0) {
+            continue;
+        }
+        let (ta, tb) = (pa.dot(&d), pb.dot(&d));
+        let t = if sa == sb {
+            // Both on the ray's line: the edge runs along the ray; its nearer end.
+            if ta.max(tb) < 0.0 {
+                continue;
+            }
+            ta.min(tb).max(0.0)
+        } else {
+            (sa * tb - sb * ta) / (sa - sb)
+        };
+        if t >= 0.0 && t <= best.unwrap_or(max) {
+            best = Some(t);
+        }
+    }
+    best
 }
 
 /// The point of segment `ab` closest to `p`.

@@ -2,14 +2,14 @@
 //! compilation into [`Primitive`]s (exact `f64` geometry) and into parry2d shapes.
 //!
 //! What a ray sees: boxes, discs, convex and concave polygons are *solid* (a ray starting inside
-//! reads 0; a concave polygon is triangulated, so its notch is free space and its outline is what
-//! a ray from outside or from inside the notch hits); polylines are zero-thickness walls, hit
+//! reads 0; a concave polygon's notch is free space and its outline is what a ray from outside or
+//! from inside the notch hits: rays meet its boundary edges, contacts its triangles); polylines are zero-thickness walls, hit
 //! from either side, a closed polyline being a hollow ring, not a solid.
 
 use parry2d::shape::SharedShape;
 
 use super::math::{cross, rotate, PPose, PVec, V2};
-use super::primitive::Primitive;
+use super::primitive::{orient, Primitive};
 use crate::error::{finite, positive, CoreError, CoreResult};
 
 /// A static obstacle in world coordinates (metres, radians).
@@ -143,11 +143,12 @@ impl Obstacle {
             Obstacle::Polygon { points } => {
                 let field = format!("{field}.points");
                 let ring = simple_ring(&field, points)?;
-                triangulate(&ring)
+                let pieces = triangulate(&ring)
                     .ok_or_else(|| CoreError::invalid(&field, "polygon could not be triangulated"))?
                     .into_iter()
                     .map(|t| Primitive::convex(t.to_vec()))
-                    .collect()
+                    .collect();
+                vec![Primitive::polygon_of(&ring, pieces)]
             }
             Obstacle::Polyline { points, closed } => {
                 let field = format!("{field}.points");
@@ -189,7 +190,11 @@ impl Obstacle {
                         SharedShape::polyline(v, Some((0..walls).map(|i| [i, (i + 1) % n]).collect()))
                     }
                     _ => {
-                        let parts = prims
+                        let pieces = match &prims[..] {
+                            [Primitive::Polygon { pieces, .. }] => &pieces[..],
+                            other => other,
+                        };
+                        let parts = pieces
                             .iter()
                             .map(|p| match p {
                                 Primitive::Convex { vertices, .. } => convex(vertices, o),
@@ -296,13 +301,14 @@ fn triangulate(ring: &[V2]) -> Option<Vec<[V2; 3]>> {
         let m = idx.len();
         let ear = (0..m).find_map(|i| {
             let (p, c, q) = (ring[idx[(i + m - 1) % m]], ring[idx[i]], ring[idx[(i + 1) % m]]);
-            let turn = cross(c - p, q - c);
+            // Exact orientations: a vertex is dropped only when exactly collinear, and the
+            // ear tests cannot be flipped by rounding.
+            let turn = orient(p, c, q);
             if turn == 0.0 {
                 return Some((i, None));
             }
-            let inside = |r: &V2| {
-                cross(c - p, r - p) >= 0.0 && cross(q - c, r - c) >= 0.0 && cross(p - q, r - q) >= 0.0
-            };
+            let inside =
+                |r: &V2| orient(p, c, *r) >= 0.0 && orient(c, q, *r) >= 0.0 && orient(q, p, *r) >= 0.0;
             let blocked = idx.iter().map(|&k| &ring[k]).any(|r| *r != p && *r != c && *r != q && inside(r));
             (turn > 0.0 && !blocked).then_some((i, Some([p, c, q])))
         })?;
@@ -310,7 +316,7 @@ fn triangulate(ring: &[V2]) -> Option<Vec<[V2; 3]>> {
         idx.remove(ear.0);
     }
     let (p, c, q) = (ring[idx[0]], ring[idx[1]], ring[idx[2]]);
-    if cross(c - p, q - c) > 0.0 {
+    if orient(p, c, q) > 0.0 {
         tris.push([p, c, q]);
     }
     Some(tris)
@@ -389,7 +395,8 @@ mod tests {
             [1.5, 0.0],
         ];
         let prims = Obstacle::Polygon { points: u }.primitives("p").unwrap();
-        let area: f64 = prims
+        let [Primitive::Polygon { pieces, .. }] = &prims[..] else { panic!("{prims:?}") };
+        let area: f64 = pieces
             .iter()
             .map(|p| match p {
                 Primitive::Convex { vertices: v, .. } => 0.5 * cross(v[1] - v[0], v[2] - v[0]),
@@ -397,9 +404,11 @@ mod tests {
             })
             .sum();
         assert!((area - 7.0).abs() < 1e-12, "{area}");
-        let inside = |x: f64, y: f64| prims.iter().any(|p| p.contains_point(V2::new(x, y)));
-        assert!(inside(0.5, 2.5) && inside(2.5, 2.5) && inside(1.5, 0.5));
-        assert!(!inside(1.5, 2.0) && !inside(3.5, 1.0));
+        for shape in [&prims[..], pieces] {
+            let inside = |x: f64, y: f64| shape.iter().any(|p| p.contains_point(V2::new(x, y)));
+            assert!(inside(0.5, 2.5) && inside(2.5, 2.5) && inside(1.5, 0.5) && inside(1.0, 2.0));
+            assert!(!inside(1.5, 2.0) && !inside(3.5, 1.0) && !inside(1.5, 1.0 + 1e-15));
+        }
     }
 
     #[test]
