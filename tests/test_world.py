@@ -113,6 +113,7 @@ def test_shapes_collisions_and_queries() -> None:
         "noise_std": 0.0,
         "seed": 0,
         "mount": [0.0, 0.0, 0.0],
+        "min_range_rule": "clamp",
     }
     empty = _core.World([], [], np.zeros((0, 3)))
     assert empty.scan().shape == (0, 1081) and empty.collisions() == []

@@ -5,7 +5,9 @@ use super::convert::{array_vec, Fields};
 use super::guarded;
 use crate::error::{positive, try_filled};
 use crate::pool::Pool;
-use crate::world::{bitmap_obstacles, BitmapFit, BitmapPlacement, Body, Hit, LaserSpec, Obstacle, World};
+use crate::world::{
+    bitmap_obstacles, BitmapFit, BitmapPlacement, Body, Hit, LaserSpec, MinRangeRule, Obstacle, World,
+};
 use crate::CoreError;
 use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -75,6 +77,10 @@ pub(crate) fn laser(value: Option<&Bound<'_, PyAny>>) -> PyResult<LaserSpec> {
         range_max: d.f64("range_max", Some(dflt.range_max))?,
         noise_std: d.f64("noise_std", Some(dflt.noise_std))?,
         seed: d.int("seed", dflt.seed, "a whole number >= 0")?,
+        min_range_rule: match d.opt_str("min_range_rule")? {
+            Some(name) => MinRangeRule::parse("laser.min_range_rule", &name)?,
+            None => dflt.min_range_rule,
+        },
     };
     d.finish()?;
     spec.validate()?;
@@ -201,6 +207,7 @@ impl PyWorld {
         d.set_item("range_max", l.range_max)?;
         d.set_item("noise_std", l.noise_std)?;
         d.set_item("seed", l.seed)?;
+        d.set_item("min_range_rule", l.min_range_rule.name())?;
         d.set_item("mount", l.mount.to_vec())?;
         Ok(d)
     }

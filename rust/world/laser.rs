@@ -5,9 +5,41 @@
 //! is cast from the sensor origin; a beam that hits nothing within `range_max` reads exactly
 //! `range_max` (no noise), a hit reads its distance plus optional Gaussian noise, clamped to
 //! `[range_min, range_max]` — so obstacles closer than `range_min` (or the sensor starting inside
-//! one) read `range_min`, like Stage's ranger.
+//! one) read `range_min` ([`MinRangeRule::Clamp`], the default, as ROS drivers publish). Stage's
+//! ranger does not enforce `range_min`: a closer hit reads its true distance (0 from inside an
+//! obstacle); [`MinRangeRule::Stage`] does the same (noisy readings are then kept in
+//! `[0, range_max]`).
 
 use crate::error::{finite, non_negative, num, positive, CoreError, CoreResult};
+
+/// What a hit closer than `range_min` reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MinRangeRule {
+    /// `range_min` (readings clamped to `[range_min, range_max]`).
+    #[default]
+    Clamp,
+    /// Its true distance, as Stage reports it (readings kept in `[0, range_max]`).
+    Stage,
+}
+
+impl MinRangeRule {
+    /// The rule's name in scenario files: `"clamp"` or `"stage"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            MinRangeRule::Clamp => "clamp",
+            MinRangeRule::Stage => "stage",
+        }
+    }
+
+    /// The rule named `name`, naming `field` in the error.
+    pub fn parse(field: &str, name: &str) -> CoreResult<Self> {
+        match name {
+            "clamp" => Ok(MinRangeRule::Clamp),
+            "stage" => Ok(MinRangeRule::Stage),
+            _ => Err(CoreError::invalid(field, format!("must be 'clamp' or 'stage', got '{name}'"))),
+        }
+    }
+}
 
 /// One laser scanner on a robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,6 +58,8 @@ pub struct LaserSpec {
     pub noise_std: f64,
     /// Noise seed; noise depends only on (seed, step, robot, beam).
     pub seed: u64,
+    /// What a hit closer than `range_min` reads.
+    pub min_range_rule: MinRangeRule,
 }
 
 impl Default for LaserSpec {
@@ -39,6 +73,7 @@ impl Default for LaserSpec {
             range_max: 30.0,
             noise_std: 0.0,
             seed: 0,
+            min_range_rule: MinRangeRule::Clamp,
         }
     }
 }
@@ -89,7 +124,11 @@ impl LaserSpec {
         } else {
             r
         };
-        noisy.clamp(self.range_min, self.range_max) as f32
+        let floor = match self.min_range_rule {
+            MinRangeRule::Clamp => self.range_min,
+            MinRangeRule::Stage => 0.0,
+        };
+        noisy.clamp(floor, self.range_max) as f32
     }
 }
 
@@ -142,6 +181,16 @@ mod tests {
         assert_eq!(s.reading(Some(0.0), 0, 0, 0), 0.5);
         assert_eq!(s.reading(Some(3.25), 0, 0, 0), 3.25);
         assert_eq!(s.reading(Some(10.0), 0, 0, 0), 10.0);
+        let stage = LaserSpec { min_range_rule: MinRangeRule::Stage, ..s };
+        assert_eq!(stage.reading(None, 0, 0, 0), 10.0);
+        assert_eq!(stage.reading(Some(0.0), 0, 0, 0), 0.0);
+        assert_eq!(stage.reading(Some(0.25), 0, 0, 0), 0.25);
+        assert_eq!(stage.reading(Some(3.25), 0, 0, 0), 3.25);
+        let noisy = LaserSpec { noise_std: 1.0, ..stage };
+        assert!((0..100).all(|k| (0.0..=10.0).contains(&noisy.reading(Some(0.01), 0, 0, k))));
+        assert_eq!(MinRangeRule::parse("f", "stage").unwrap(), MinRangeRule::Stage);
+        assert_eq!(MinRangeRule::parse("f", MinRangeRule::Clamp.name()).unwrap(), MinRangeRule::Clamp);
+        assert!(MinRangeRule::parse("f", "nan").is_err());
     }
 
     #[test]

@@ -14,7 +14,7 @@ pub(crate) mod sweep;
 pub mod world;
 
 pub use bitmap::{bitmap_obstacles, bitmap_rects, BitmapFit, BitmapPlacement, PixelRect};
-pub use laser::LaserSpec;
+pub use laser::{LaserSpec, MinRangeRule};
 pub use primitive::{Overlap, Primitive};
 pub use shapes::{Body, Obstacle};
 pub use world::{Contact, Hit, World};
