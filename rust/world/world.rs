@@ -309,10 +309,12 @@ impl World {
             ));
         }
         let spec_of = |i: usize| &specs[if specs.len() == 1 { 0 } else { i }];
-        let serial = n <= 1 || pool.current_num_threads() <= 1;
+        let serial = n <= 1 || pool.current_num_threads() <= 1 || n * samples < parallel_min_beams();
         if serial {
             // On the caller's thread: handing a job to a one-thread pool costs a context
-            // switch each way, longer than a scan.
+            // switch each way, longer than a scan; and below `PARALLEL_MIN_BEAMS` beams the
+            // hand-off to the team costs more than it saves. The choice depends only on the
+            // robot and beam counts, and each robot's readings on the world only.
             for (i, ranges) in out.chunks_mut(samples).enumerate() {
                 self.scan_into(i, spec_of(i), ranges);
             }
@@ -472,6 +474,22 @@ fn build_bvh(prims: &[Primitive]) -> Bvh {
         })
         .collect();
     Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs)
+}
+
+/// Scans of fewer beams in all (robots x samples) run on the caller's thread: measured on
+/// 2 cores, 2-16 robots of 1081 beams in a room ran 0.6-0.9x as fast on 2 threads as on 1, 20
+/// faster (see BENCHMARKS.md).
+const PARALLEL_MIN_BEAMS: usize = 20 * 1081;
+
+/// [`PARALLEL_MIN_BEAMS`], or `PLATOON_PARALLEL_MIN_BEAMS` when set (for measuring the choice).
+fn parallel_min_beams() -> usize {
+    static V: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *V.get_or_init(|| {
+        std::env::var("PLATOON_PARALLEL_MIN_BEAMS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(PARALLEL_MIN_BEAMS)
+    })
 }
 
 /// Worlds with at most this many pieces are searched piece by piece: cheaper than a best-first
@@ -806,6 +824,15 @@ mod tests {
             w.scan_all(&[spec], &mut out, &Pool::new(Some(threads)).unwrap()).unwrap();
             assert!(out.iter().zip(&reference).all(|(a, b)| a.to_bits() == b.to_bits()), "{threads}");
         }
+        // Enough beams for the thread team (the choice depends on robots x beams only): the
+        // same bits again.
+        let wide = LaserSpec { samples: PARALLEL_MIN_BEAMS.div_ceil(w.robot_count()), ..spec };
+        let m = w.robot_count() * wide.samples;
+        assert!(m >= PARALLEL_MIN_BEAMS);
+        let (mut serial, mut parallel) = (vec![0.0_f32; m], vec![0.0_f32; m]);
+        w.scan_all(&[wide], &mut serial, &Pool::new(Some(1)).unwrap()).unwrap();
+        w.scan_all(&[wide], &mut parallel, &Pool::new(Some(2)).unwrap()).unwrap();
+        assert!(serial.iter().zip(&parallel).all(|(a, b)| a.to_bits() == b.to_bits()));
         for (i, chunk) in reference.chunks(spec.samples).enumerate() {
             let mut one = vec![0.0_f32; spec.samples];
             w.scan(i, &spec, &mut one).unwrap();
