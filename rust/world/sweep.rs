@@ -82,6 +82,8 @@ pub(crate) struct Sweep<'a> {
     pub block_max: &'a mut [f64],
     /// Range of the sensor.
     pub range: f64,
+    /// Beam-piece casts so far (a measure of the scan's work).
+    pub casts: usize,
 }
 
 /// Up to two ranges of beams (inclusive), as the field of view can wrap around.
@@ -167,6 +169,7 @@ impl Sweep<'_> {
         }
         let rect = prim.axis_rect();
         for &(k0, k1) in &spans.0[..spans.1] {
+            self.casts += k1 + 1 - k0;
             let mut changed = false;
             match rect {
                 Some((lo, hi)) => {

@@ -309,26 +309,36 @@ impl World {
             ));
         }
         let spec_of = |i: usize| &specs[if specs.len() == 1 { 0 } else { i }];
-        let serial = n <= 1 || pool.current_num_threads() <= 1 || n * samples < parallel_min_beams();
-        if serial {
+        if n <= 1 || pool.current_num_threads() <= 1 {
             // On the caller's thread: handing a job to a one-thread pool costs a context
-            // switch each way, longer than a scan; and below `PARALLEL_MIN_BEAMS` beams the
-            // hand-off to the team costs more than it saves. The choice depends only on the
-            // robot and beam counts, and each robot's readings on the world only.
+            // switch each way, longer than a scan.
             for (i, ranges) in out.chunks_mut(samples).enumerate() {
                 self.scan_into(i, spec_of(i), ranges);
             }
             return Ok(());
         }
+        // Robot 0 first, on the caller's thread: its beam-piece casts, times the robots,
+        // estimate the scan's work, and below `PARALLEL_MIN_CASTS` the hand-off to the team
+        // costs more than it saves (and a team for one remaining robot saves nothing). The
+        // estimate depends only on the world, and each robot's
+        // readings only on the world, so the readings are the same bits either way.
+        let (first, rest) = out.split_at_mut(samples);
+        let casts = self.scan_into(0, spec_of(0), first);
+        if n < 3 || casts.saturating_mul(n) < parallel_min_casts() {
+            for (i, ranges) in rest.chunks_mut(samples).enumerate() {
+                self.scan_into(i + 1, spec_of(i + 1), ranges);
+            }
+            return Ok(());
+        }
         pool.run(true, |parallel| {
             if parallel {
-                out.par_chunks_mut(samples)
-                    .enumerate()
-                    .for_each(|(i, ranges)| self.scan_into(i, spec_of(i), ranges))
+                rest.par_chunks_mut(samples).enumerate().for_each(|(i, ranges)| {
+                    self.scan_into(i + 1, spec_of(i + 1), ranges);
+                })
             } else {
-                out.chunks_mut(samples)
-                    .enumerate()
-                    .for_each(|(i, ranges)| self.scan_into(i, spec_of(i), ranges))
+                rest.chunks_mut(samples).enumerate().for_each(|(i, ranges)| {
+                    self.scan_into(i + 1, spec_of(i + 1), ranges);
+                })
             }
         });
         Ok(())
@@ -349,8 +359,9 @@ impl World {
     }
 
     /// Robot `robot`'s readings by angular sweep over the pieces its beams can reach (see
-    /// [`super::sweep`]): the nearest hit of every beam, exactly.
-    fn scan_into(&self, robot: usize, spec: &LaserSpec, out: &mut [f32]) {
+    /// [`super::sweep`]): the nearest hit of every beam, exactly. Returns the number of
+    /// beam-piece casts it made.
+    fn scan_into(&self, robot: usize, spec: &LaserSpec, out: &mut [f32]) -> usize {
         let [x, y, theta] = self.poses[robot];
         let (s, c) = theta.sin_cos();
         let origin = V2::new(x, y) + rotate(V2::new(spec.mount[0], spec.mount[1]), c, s);
@@ -371,13 +382,16 @@ impl World {
             hit: &mut hit,
             block_max: &mut block_max,
             range: spec.range_max.min(MAX_RAY),
+            casts: 0,
         };
         sweep.reset();
         sweep.pieces(&self.prims, &self.bvh, self.prims.len() <= LINEAR_MAX, None);
         sweep.pieces(&self.robot_prims, &self.robot_bvh, self.robot_prims.len() <= LINEAR_MAX, Some(robot));
+        let casts = sweep.casts;
         for (k, r) in out.iter_mut().enumerate() {
             *r = spec.reading(hit[k].then_some(best[k]), self.step, robot, k);
         }
+        casts
     }
 
     /// Every intersection at the current poses: robot-obstacle pairs (the deepest contact per
@@ -476,19 +490,20 @@ fn build_bvh(prims: &[Primitive]) -> Bvh {
     Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs)
 }
 
-/// Scans of fewer beams in all (robots x samples) run on the caller's thread: measured on
-/// 2 cores, 2-16 robots of 1081 beams in a room ran 0.6-0.9x as fast on 2 threads as on 1, 20
-/// faster (see BENCHMARKS.md).
-const PARALLEL_MIN_BEAMS: usize = 20 * 1081;
+/// Scans estimated at fewer beam-piece casts than this (robot 0's casts times the robots) run
+/// on the caller's thread. Measured on 2 idle cores (docs/design.md): a room scan casts each
+/// beam about once (1089 casts per 1081-beam robot), 2 threads ran 0.75x as fast as 1 at 2178
+/// casts, 1.2x at 3267, 1.3x at 5445; the cave's 2 robots (13,182) ran 1.74x.
+const PARALLEL_MIN_CASTS: usize = 5_000;
 
-/// [`PARALLEL_MIN_BEAMS`], or `PLATOON_PARALLEL_MIN_BEAMS` when set (for measuring the choice).
-fn parallel_min_beams() -> usize {
+/// [`PARALLEL_MIN_CASTS`], or `PLATOON_PARALLEL_MIN_CASTS` when set (for measuring the choice).
+fn parallel_min_casts() -> usize {
     static V: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *V.get_or_init(|| {
-        std::env::var("PLATOON_PARALLEL_MIN_BEAMS")
+        std::env::var("PLATOON_PARALLEL_MIN_CASTS")
             .ok()
             .and_then(|v| v.parse().ok())
-            .unwrap_or(PARALLEL_MIN_BEAMS)
+            .unwrap_or(PARALLEL_MIN_CASTS)
     })
 }
 
@@ -824,11 +839,12 @@ mod tests {
             w.scan_all(&[spec], &mut out, &Pool::new(Some(threads)).unwrap()).unwrap();
             assert!(out.iter().zip(&reference).all(|(a, b)| a.to_bits() == b.to_bits()), "{threads}");
         }
-        // Enough beams for the thread team (the choice depends on robots x beams only): the
+        // Enough work for the thread team (the choice depends on the world only): the
         // same bits again.
-        let wide = LaserSpec { samples: PARALLEL_MIN_BEAMS.div_ceil(w.robot_count()), ..spec };
+        // (In the closed room every beam is cast at least once.)
+        let wide = LaserSpec { samples: PARALLEL_MIN_CASTS.div_ceil(w.robot_count()), ..spec };
         let m = w.robot_count() * wide.samples;
-        assert!(m >= PARALLEL_MIN_BEAMS);
+        assert!(m >= PARALLEL_MIN_CASTS);
         let (mut serial, mut parallel) = (vec![0.0_f32; m], vec![0.0_f32; m]);
         w.scan_all(&[wide], &mut serial, &Pool::new(Some(1)).unwrap()).unwrap();
         w.scan_all(&[wide], &mut parallel, &Pool::new(Some(2)).unwrap()).unwrap();
