@@ -336,3 +336,35 @@ def test_min_range_rule_clamp_or_stage() -> None:
     assert inside.scan()[0][1] == 0.0
     with pytest.raises(ConfigError, match=r"laser\.min_range_rule"):
         _core.World(obs, body, pose, laser={**base, "min_range_rule": "nan"})
+
+
+def test_rectangle_with_collinear_vertices_reads_as_convex() -> None:
+    """A rectangle given as a polygon with extra vertices on its edges (decimal coordinates,
+    so rarely exact in binary) reads as the same rectangle given as `convex`, beam for beam,
+    for every start vertex and winding, from sensors on its edges' lines."""
+    x0, y0, x1, y1 = -4.6, -4.8, -3.2, -4.1
+    rect = [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+    pts = [[x0, y0], [-4.1, y0], [x1, y0], [x1, y1], [-3.9, y1], [x0, y1], [x0, -4.5]]
+    poses = np.array(
+        [
+            [x0 - 1, y0, 0.3],
+            [x1 + 1, y1, -1.0],
+            [x0, y0 - 1.5, 2.0],
+            [x1, y1 + 2, 0.0],
+            [-2.2, y1, 0.0],
+        ]
+    )
+    bodies = [{"type": "disc", "radius": 1e-4}] * len(poses)
+    laser = {"fov": 2 * np.pi, "samples": 721, "range_max": 30.0}
+    want = _core.World([{"type": "convex", "points": rect}], bodies, poses, laser=laser).scan()
+    convex = _core.World([{"type": "convex", "points": rect}], [], np.zeros((0, 3)))
+    for r in range(len(pts)):
+        for p in (pts[r:] + pts[:r], (pts[r:] + pts[:r])[::-1]):
+            obs = [{"type": "polygon", "points": p}]
+            np.testing.assert_array_equal(_core.World(obs, bodies, poses, laser=laser).scan(), want)
+            w = _core.World(obs, [], np.zeros((0, 3)))
+            for o in poses[:, :2]:
+                for d in ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)):
+                    a, b = w.cast_ray(tuple(o), d, 30.0), convex.cast_ray(tuple(o), d, 30.0)
+                    assert (a is None) == (b is None), (p, o, d, a, b)
+                    assert a is None or b is None or abs(a[0] - b[0]) < 1e-12, (p, o, d, a, b)
