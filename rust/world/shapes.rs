@@ -412,6 +412,33 @@ mod tests {
     }
 
     #[test]
+    fn world_polygon_rays_see_no_phantom_wall() {
+        // Issue 11: (0, 0), (0.9, 0.3), (2.1, 0.7) are collinear in decimal, not in binary.
+        let pentagon = [[0.0, 0.0], [3.0, 0.0], [2.1, 0.7], [0.9, 0.3], [0.0, 1.0]];
+        for r in 0..5 {
+            for rev in [false, true] {
+                let mut pts = pentagon.to_vec();
+                pts.rotate_left(r);
+                if rev {
+                    pts.reverse();
+                }
+                let prims = Obstacle::Polygon { points: pts }.primitives("p").unwrap();
+                assert_eq!(prims.len(), 1);
+                let o = V2::new(-1.0, 3.0);
+                let d = (V2::new(-2.8, -0.9333) - o).normalize();
+                assert_eq!(prims[0].cast_ray(o, d, 30.0), None, "{r} {rev}");
+                let t = prims[0].cast_ray(V2::new(-3.0, -1.0), V2::new(3.0, 1.0).normalize(), 30.0);
+                assert!((t.unwrap() - 10f64.sqrt()).abs() < 1e-12, "{r} {rev}: {t:?}");
+                // Along the bottom edge from outside: its near end; inside and on it: 0.
+                assert_eq!(prims[0].cast_ray(V2::new(-2.0, 0.0), V2::x(), 30.0), Some(2.0));
+                assert_eq!(prims[0].cast_ray(V2::new(1.5, 0.0), V2::y(), 30.0), Some(0.0));
+                assert!(prims[0].contains_point(V2::new(2.0, 0.5)));
+                assert!(!prims[0].contains_point(V2::new(1.0, 0.5)), "the notch is free");
+            }
+        }
+    }
+
+    #[test]
     fn world_parry_shapes_agree_with_primitives() {
         use parry2d::query::Ray;
         let obstacles = [
