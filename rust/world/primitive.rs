@@ -131,7 +131,7 @@ impl Primitive {
             Primitive::Disc { center, radius } => ray_disc(o, d, *center, *radius, max),
             Primitive::Convex { vertices, normals } => ray_convex(o, d, vertices, normals, max),
             Primitive::Segment { ends, .. } => ray_segment(o, d, ends[0], ends[1], max),
-            Primitive::Polygon { edges, .. } => ray_polygon(o, d, edges, max),
+            Primitive::Polygon { edges, bounds, .. } => ray_polygon(o, d, edges, *bounds, max),
         }
     }
 
@@ -312,8 +312,9 @@ fn in_polygon(p: V2, edges: &[[V2; 2]]) -> bool {
 /// their common vertex; a ray touching the boundary (through a corner, along an edge) hits it,
 /// as for every closed piece.
 #[inline]
-fn ray_polygon(o: V2, d: V2, edges: &[[V2; 2]], max: f64) -> Option<f64> {
-    if in_polygon(o, edges) {
+fn ray_polygon(o: V2, d: V2, edges: &[[V2; 2]], (lo, hi): (V2, V2), max: f64) -> Option<f64> {
+    let in_bounds = o.x >= lo.x && o.x <= hi.x && o.y >= lo.y && o.y <= hi.y;
+    if in_bounds && in_polygon(o, edges) {
         return Some(0.0);
     }
     let mut best: Option<f64> = None;
