@@ -44,11 +44,13 @@ ControllerName = Literal["turn_then_go", "smooth", "field"]
 ModeName = Literal["goal_barrier", "continuous"]
 FeedbackName = Literal["planned", "measured"]
 BodyType = Literal["box", "disc"]
+MinRangeRule = Literal["clamp", "stage"]
 
 CONTROLLERS = ("turn_then_go", "smooth", "field")
 MODES = ("goal_barrier", "continuous")
 FEEDBACK = ("planned", "measured")
 BODY_TYPES = ("box", "disc")
+MIN_RANGE_RULES = ("clamp", "stage")
 EVENT_KINDS = ("goal", "arrived", "obstacle", "resumed", "stall", "collision")
 #: Stage's "erratic" robot, the default body: a 0.15 m x 0.15 m box.
 ERRATIC_SIZE = (0.15, 0.15)
@@ -382,7 +384,10 @@ class Laser:
     """A laser every robot carries: field of view ``fov`` (rad, ``fov_deg`` in TOML),
     ``samples`` beams, ranges [``range_min``, ``range_max``] m, Gaussian ``noise_std`` m with
     ``seed``, ``mount`` (x, y, theta) on the robot; scans recorded every ``record_scan_every``
-    recorded rows (0: none). Default: the reference's 180 deg, 1081 beams, 30 m."""
+    recorded rows (0: none). ``min_range_rule``: a hit closer than ``range_min`` reads
+    ``range_min`` (``"clamp"``) or its true distance, as Stage reports it (``"stage"``, the
+    default for a laser taken from a Stage world). Default: the reference's 180 deg, 1081
+    beams, 30 m."""
 
     fov: float = math.pi
     samples: int = 1081
@@ -392,8 +397,10 @@ class Laser:
     seed: int = 0
     mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
     record_scan_every: int = 0
+    min_range_rule: MinRangeRule = "clamp"
 
     def __post_init__(self) -> None:
+        _choice("laser.min_range_rule", self.min_range_rule, MIN_RANGE_RULES)
         for name in ("fov", "range_min", "range_max", "noise_std"):
             object.__setattr__(self, name, _real(f"laser.{name}", getattr(self, name)))
         object.__setattr__(self, "samples", _integer("laser.samples", self.samples))
@@ -409,7 +416,7 @@ class Laser:
         return {
             "fov": self.fov, "samples": self.samples, "range_min": self.range_min,
             "range_max": self.range_max, "noise_std": self.noise_std, "seed": self.seed,
-            "mount": list(self.mount),
+            "mount": list(self.mount), "min_range_rule": self.min_range_rule,
         }  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
@@ -876,6 +883,7 @@ def parse(tables: Mapping[str, Any], base: Path | None) -> tuple[RobotMode, dict
                     ranger = Laser(
                         fov=l0.fov, samples=l0.samples, range_min=l0.range_min,
                         range_max=l0.range_max, mount=(m.x, m.y, m.yaw),
+                        min_range_rule="stage",  # Stage does not clamp to range.min
                     )  # fmt: skip
                 given = (
                     {k.removesuffix("_deg") for k in laser_t}
