@@ -122,8 +122,13 @@ impl PyRobotSimulation {
         let n = planner.spec().w0.len();
         let (flat, _) = array_vec("robots.pose", &poses, &[Some(n), Some(3)])?;
         let poses = flat.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
-        let obstacles =
-            obstacles.iter().enumerate().map(|(i, o)| obstacle(&o, i)).collect::<PyResult<Vec<_>>>()?;
+        let (obstacles, obstacle_flags): (Vec<_>, Vec<_>) = obstacles
+            .iter()
+            .enumerate()
+            .map(|(i, o)| obstacle(&o, i))
+            .collect::<PyResult<Vec<_>>>()?
+            .into_iter()
+            .unzip();
         let body = self::body(&body, "robot.body".to_string())?;
         let laser = match laser.filter(|l| !l.is_none()) {
             Some(l) => Some(self::laser(Some(&l))?),
@@ -165,6 +170,7 @@ impl PyRobotSimulation {
             planner: planner.spec().clone(),
             poses,
             obstacles,
+            obstacle_flags,
             bodies: vec![body],
             laser,
             controller: self::controller(controller, controller_params)?,

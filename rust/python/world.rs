@@ -6,7 +6,8 @@ use super::guarded;
 use crate::error::{positive, try_filled};
 use crate::pool::Pool;
 use crate::world::{
-    bitmap_obstacles, BitmapFit, BitmapPlacement, Body, Hit, LaserSpec, MinRangeRule, Obstacle, World,
+    bitmap_obstacles, BitmapFit, BitmapPlacement, Body, Hit, LaserSpec, MinRangeRule, Obstacle,
+    ObstacleFlags, World,
 };
 use crate::CoreError;
 use numpy::{IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
@@ -26,7 +27,8 @@ fn invalid(field: impl Into<String>, message: impl Into<String>) -> PyErr {
     CoreError::invalid(field, message).into()
 }
 
-pub(crate) fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<Obstacle> {
+/// An obstacle dict and its flags (`"contact"`, `"visible"`: booleans, default true).
+pub(crate) fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<(Obstacle, ObstacleFlags)> {
     let mut d = Fields::from_any(value, format!("world.obstacles[{i}]"))?;
     let o = match d.kind(&["box", "disc", "convex", "polygon", "polyline"])?.as_str() {
         "box" => Obstacle::Box {
@@ -39,8 +41,9 @@ pub(crate) fn obstacle(value: &Bound<'_, PyAny>, i: usize) -> PyResult<Obstacle>
         "polygon" => Obstacle::Polygon { points: d.points("points")? },
         _ => Obstacle::Polyline { points: d.points("points")?, closed: d.bool("closed", false)? },
     };
+    let flags = ObstacleFlags { contact: d.bool("contact", true)?, visible: d.bool("visible", true)? };
     d.finish()?;
-    Ok(o)
+    Ok((o, flags))
 }
 
 pub(crate) fn body(value: &Bound<'_, PyAny>, prefix: String) -> PyResult<Body> {
@@ -129,8 +132,13 @@ impl PyWorld {
         laser: Option<Bound<'_, PyAny>>,
         threads: Option<usize>,
     ) -> PyResult<Self> {
-        let obstacles =
-            obstacles.iter().enumerate().map(|(i, o)| obstacle(o, i)).collect::<PyResult<Vec<_>>>()?;
+        let (obstacles, flags): (Vec<_>, Vec<_>) = obstacles
+            .iter()
+            .enumerate()
+            .map(|(i, o)| obstacle(o, i))
+            .collect::<PyResult<Vec<_>>>()?
+            .into_iter()
+            .unzip();
         let poses = self::poses(&poses, None)?;
         let n = poses.len();
         let bodies = if bodies.is_instance_of::<PyDict>() {
@@ -155,7 +163,7 @@ impl PyWorld {
         };
         let laser = self::laser(laser.as_ref())?;
         let pool = Pool::new(threads)?;
-        let world = py.detach(|| guarded(|| World::new(obstacles, bodies, &poses)))?;
+        let world = py.detach(|| guarded(|| World::with_flags(obstacles, flags, bodies, &poses)))?;
         Ok(PyWorld { world, laser, pool, threads })
     }
 

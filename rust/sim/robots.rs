@@ -11,7 +11,7 @@ use crate::robot::{
     integrate, Command, ControllerSpec, Event, FieldFollow, GoalController, Limits, Odometry, OdometryNoise,
     Pose,
 };
-use crate::world::{Body, Hit, LaserSpec, Obstacle, World};
+use crate::world::{Body, Hit, LaserSpec, Obstacle, ObstacleFlags, World};
 
 /// How the planner and the robots interact.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,6 +57,8 @@ pub struct RobotSimSpec {
     pub poses: Vec<Pose>,
     /// Static obstacles.
     pub obstacles: Vec<Obstacle>,
+    /// Their flags, one per obstacle (empty: all visible and in contact).
+    pub obstacle_flags: Vec<ObstacleFlags>,
     /// Robot bodies: one for all or one per robot.
     pub bodies: Vec<Body>,
     /// The laser every robot carries, if any.
@@ -194,7 +196,12 @@ impl RobotSimSpec {
             k if k == n => self.bodies.clone(),
             k => return Err(CoreError::invalid("robot.body", format!("give one body or {n}, got {k}"))),
         };
-        let world = World::new(self.obstacles.clone(), bodies.clone(), &self.poses)?;
+        let world = World::with_flags(
+            self.obstacles.clone(),
+            self.obstacle_flags.clone(),
+            bodies.clone(),
+            &self.poses,
+        )?;
         for (i, (b, p)) in bodies.iter().zip(&self.poses).enumerate() {
             if world.intersects_obstacle(b, *p) {
                 return Err(CoreError::invalid(
@@ -541,6 +548,7 @@ mod tests {
             planner: planner(poses.iter().flat_map(|p| [p[0], p[1]]).collect(), vec![0.5, 1.0, 1.5]),
             poses,
             obstacles,
+            obstacle_flags: vec![],
             bodies: vec![Body::ERRATIC],
             laser: Some(LaserSpec::default()),
             controller,

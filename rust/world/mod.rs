@@ -16,5 +16,5 @@ pub mod world;
 pub use bitmap::{bitmap_obstacles, bitmap_rects, BitmapFit, BitmapPlacement, PixelRect};
 pub use laser::{LaserSpec, MinRangeRule};
 pub use primitive::{Overlap, Primitive};
-pub use shapes::{Body, Obstacle};
+pub use shapes::{Body, Obstacle, ObstacleFlags};
 pub use world::{Contact, Hit, World};

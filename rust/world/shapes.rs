@@ -100,6 +100,22 @@ impl Body {
     }
 }
 
+/// How an obstacle takes part in the world (Stage's `obstacle_return` and `ranger_return`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ObstacleFlags {
+    /// Robots touch it: contacts, stalls, collisions, the start check and `point_is_free`
+    /// (Stage's `obstacle_return 1`).
+    pub contact: bool,
+    /// Rays see it: laser scans and `cast_ray` (Stage's `ranger_return >= 0`).
+    pub visible: bool,
+}
+
+impl Default for ObstacleFlags {
+    fn default() -> Self {
+        ObstacleFlags { contact: true, visible: true }
+    }
+}
+
 impl Obstacle {
     /// An axis-aligned box from its corners `(x0, y0)` and `(x1, y1)`, `x0 < x1`, `y0 < y1`.
     pub fn rect(x0: f64, y0: f64, x1: f64, y1: f64) -> Obstacle {

@@ -18,7 +18,7 @@ use rayon::prelude::*;
 use super::laser::LaserSpec;
 use super::math::{f32_above, f32_down, f32_up, outward_aabb, ray_aabb_entry, rotate, unit, V2};
 use super::primitive::{Overlap, Primitive};
-use super::shapes::{Body, Obstacle};
+use super::shapes::{Body, Obstacle, ObstacleFlags};
 use super::sweep::{Sweep, BLOCK};
 use crate::error::{CoreError, CoreResult};
 
@@ -49,10 +49,12 @@ pub struct Contact {
 #[derive(Debug, Clone)]
 pub struct World {
     obstacles: Vec<Obstacle>,
-    prims: Vec<Primitive>,
-    /// Obstacle index of each piece in `prims`.
-    owner: Vec<usize>,
-    bvh: Bvh,
+    flags: Vec<ObstacleFlags>,
+    /// The pieces of the visible obstacles (rays and scans).
+    rays: Arc<Layer>,
+    /// The pieces of the contact obstacles (contacts, stalls, `point_is_free`); the same
+    /// [`Arc`] as `rays` when every obstacle is both.
+    solid: Arc<Layer>,
     bodies: Vec<Body>,
     poses: Vec<[f64; 3]>,
     robot_prims: Vec<Primitive>,
@@ -65,6 +67,22 @@ pub struct World {
     beam_table: Arc<Mutex<Option<BeamTable>>>,
 }
 
+/// Static pieces with their BVH.
+#[derive(Debug, Clone)]
+struct Layer {
+    prims: Vec<Primitive>,
+    /// Obstacle index of each piece in `prims`.
+    owner: Vec<usize>,
+    bvh: Bvh,
+}
+
+impl Layer {
+    fn new(prims: Vec<Primitive>, owner: Vec<usize>) -> Layer {
+        let bvh = build_bvh(&prims);
+        Layer { prims, owner, bvh }
+    }
+}
+
 /// Beam unit vectors for one laser geometry: (field of view bits, beams, vectors).
 type BeamTable = (u64, usize, Arc<[V2]>);
 
@@ -74,22 +92,47 @@ const MAX_RAY: f64 = 1e30;
 impl World {
     /// A world with `obstacles` and one robot per body, at `poses = [x, y, theta]`; step 0.
     pub fn new(obstacles: Vec<Obstacle>, bodies: Vec<Body>, poses: &[[f64; 3]]) -> CoreResult<World> {
-        let mut prims = Vec::new();
-        let mut owner = Vec::new();
-        for (i, o) in obstacles.iter().enumerate() {
+        World::with_flags(obstacles, Vec::new(), bodies, poses)
+    }
+
+    /// [`World::new`] with each obstacle's [`ObstacleFlags`] (`flags[i]` for `obstacles[i]`;
+    /// empty: every obstacle visible and in contact). An obstacle that is not `visible` is
+    /// skipped by rays and scans; one without `contact` by contacts, stalls, collisions and
+    /// [`World::point_is_free`].
+    pub fn with_flags(
+        obstacles: Vec<Obstacle>,
+        flags: Vec<ObstacleFlags>,
+        bodies: Vec<Body>,
+        poses: &[[f64; 3]],
+    ) -> CoreResult<World> {
+        if !flags.is_empty() && flags.len() != obstacles.len() {
+            return Err(CoreError::invalid(
+                "world.obstacles",
+                format!("{} flags for {} obstacles", flags.len(), obstacles.len()),
+            ));
+        }
+        let flags = if flags.is_empty() { vec![ObstacleFlags::default(); obstacles.len()] } else { flags };
+        let (mut rays, mut solid) = ((Vec::new(), Vec::new()), (Vec::new(), Vec::new()));
+        for (i, (o, f)) in obstacles.iter().zip(&flags).enumerate() {
             let p = o.primitives(&format!("world.obstacles[{i}]"))?;
-            owner.extend(std::iter::repeat_n(i, p.len()));
-            prims.extend(p);
+            for (on, layer) in [(f.visible, &mut rays), (f.contact, &mut solid)] {
+                if on {
+                    layer.1.extend(std::iter::repeat_n(i, p.len()));
+                    layer.0.extend(p.iter().cloned());
+                }
+            }
         }
         for (i, b) in bodies.iter().enumerate() {
             b.validate(&format!("world.robots[{i}]"))?;
         }
-        let bvh = build_bvh(&prims);
+        let all = flags.iter().all(|f| f.visible && f.contact);
+        let rays = Arc::new(Layer::new(rays.0, rays.1));
+        let solid = if all { rays.clone() } else { Arc::new(Layer::new(solid.0, solid.1)) };
         let mut world = World {
             obstacles,
-            prims,
-            owner,
-            bvh,
+            flags,
+            rays,
+            solid,
             bodies,
             poses: Vec::new(),
             robot_prims: Vec::new(),
@@ -107,9 +150,19 @@ impl World {
         &self.obstacles
     }
 
-    /// The convex pieces and walls the obstacles compiled into.
+    /// Each obstacle's flags, as given (all default when none were).
+    pub fn flags(&self) -> &[ObstacleFlags] {
+        &self.flags
+    }
+
+    /// The convex pieces and walls the visible obstacles compiled into (what rays see).
     pub fn primitives(&self) -> &[Primitive] {
-        &self.prims
+        &self.rays.prims
+    }
+
+    /// The convex pieces and walls the contact obstacles compiled into (what robots touch).
+    pub fn contact_primitives(&self) -> &[Primitive] {
+        &self.solid.prims
     }
 
     /// Number of robots.
@@ -237,12 +290,13 @@ impl World {
     #[inline]
     fn cast(&self, o: V2, d: V2, max: f64, exclude: Option<usize>) -> Option<(f64, Hit)> {
         let inv = V2::new(1.0 / d.x, 1.0 / d.y);
-        let obstacle = if self.prims.len() <= LINEAR_MAX {
-            linear_cast(self.prims.len(), max, |id, best| self.prims[id].cast_ray(o, d, best))
+        let r = &*self.rays;
+        let obstacle = if r.prims.len() <= LINEAR_MAX {
+            linear_cast(r.prims.len(), max, |id, best| r.prims[id].cast_ray(o, d, best))
         } else {
-            bvh_cast(&self.bvh, o, inv, max, |id, best| self.prims[id].cast_ray(o, d, best))
+            bvh_cast(&r.bvh, o, inv, max, |id, best| r.prims[id].cast_ray(o, d, best))
         }
-        .map(|(id, t)| (t, Hit::Obstacle(self.owner[id])));
+        .map(|(id, t)| (t, Hit::Obstacle(r.owner[id])));
         let limit = obstacle.map_or(max, |(t, _)| t);
         let robot_leaf = |id: usize, best: f64| {
             (Some(id) != exclude).then(|| self.robot_prims[id].cast_ray(o, d, best)).flatten()
@@ -385,7 +439,7 @@ impl World {
             casts: 0,
         };
         sweep.reset();
-        sweep.pieces(&self.prims, &self.bvh, self.prims.len() <= LINEAR_MAX, None);
+        sweep.pieces(&self.rays.prims, &self.rays.bvh, self.rays.prims.len() <= LINEAR_MAX, None);
         sweep.pieces(&self.robot_prims, &self.robot_bvh, self.robot_prims.len() <= LINEAR_MAX, Some(robot));
         let casts = sweep.casts;
         for (k, r) in out.iter_mut().enumerate() {
@@ -401,8 +455,8 @@ impl World {
         let mut out = Vec::new();
         for (i, body) in self.robot_prims.iter().enumerate() {
             let first = out.len();
-            visit_overlaps(&self.bvh, &self.prims, body, |id, ov| {
-                let contact = to_contact(Hit::Obstacle(self.owner[id]), ov);
+            visit_overlaps(&self.solid.bvh, &self.solid.prims, body, |id, ov| {
+                let contact = to_contact(Hit::Obstacle(self.solid.owner[id]), ov);
                 match out[first..].iter_mut().find(|(_, c): &&mut (usize, Contact)| c.other == contact.other)
                 {
                     Some((_, c)) if c.depth < contact.depth => *c = contact,
@@ -422,13 +476,13 @@ impl World {
         out
     }
 
-    /// Whether `body` at `pose` would intersect (or touch) a static obstacle; a non-finite pose
+    /// Whether `body` at `pose` would intersect (or touch) a contact obstacle; a non-finite pose
     /// counts as intersecting, so a robot whose state broke down is stalled, not moved.
     pub fn intersects_obstacle(&self, body: &Body, pose: [f64; 3]) -> bool {
         if pose.iter().any(|v| !v.is_finite()) {
             return true;
         }
-        visit_overlaps(&self.bvh, &self.prims, &body.at(pose), |_, _| false)
+        visit_overlaps(&self.solid.bvh, &self.solid.prims, &body.at(pose), |_, _| false)
     }
 
     /// Whether `body` at `pose` would intersect (or touch) a robot other than `exclude_robot`.
@@ -439,7 +493,7 @@ impl World {
         visit_overlaps(&self.robot_bvh, &self.robot_prims, &body.at(pose), |j, _| Some(j) == exclude_robot)
     }
 
-    /// Whether the point is outside every static obstacle (walls and boundaries count as
+    /// Whether the point is outside every contact obstacle (walls and boundaries count as
     /// occupied; a non-finite point is not free).
     pub fn point_is_free(&self, x: f64, y: f64) -> bool {
         if !(x.is_finite() && y.is_finite()) {
@@ -447,7 +501,8 @@ impl World {
         }
         let p = V2::new(x, y);
         let aabb = outward_aabb(p, p);
-        let inside = self.bvh.intersect_aabb(&aabb).any(|id| self.prims[id as usize].contains_point(p));
+        let s = &*self.solid;
+        let inside = s.bvh.intersect_aabb(&aabb).any(|id| s.prims[id as usize].contains_point(p));
         !inside
     }
 }
@@ -857,6 +912,48 @@ mod tests {
     }
 
     #[test]
+    fn world_flags_split_rays_from_contacts() {
+        // Three walls across the x axis at x = 1, 2, 3: hidden (contact only), ghost (seen
+        // only), plain. Enough copies of each for the BVH path as well as the linear one.
+        for copies in [1, 10] {
+            let mut obs = Vec::new();
+            let mut flags = Vec::new();
+            for (x, contact, visible) in [(1.0, true, false), (2.0, false, true), (3.0, true, true)] {
+                for k in 0..copies {
+                    obs.push(Obstacle::Box {
+                        center: [x, 10.0 * k as f64],
+                        half_extents: [0.1, 1.0],
+                        angle: 0.0,
+                    });
+                    flags.push(ObstacleFlags { contact, visible });
+                }
+            }
+            let w =
+                World::with_flags(obs, flags, vec![Body::Disc { radius: 0.05 }], &[[0.0, 0.0, 0.0]]).unwrap();
+            let (t, hit) = w.cast_ray([0.0, 0.0], [1.0, 0.0], 10.0, Some(0)).unwrap();
+            assert!((t - 1.9).abs() < 1e-12 && hit == Hit::Obstacle(copies), "{t} {hit:?}");
+            let spec = LaserSpec { fov: 0.1, samples: 1, range_max: 10.0, ..LaserSpec::default() };
+            let mut out = [0.0_f32];
+            w.scan(0, &spec, &mut out).unwrap();
+            assert_eq!(out[0], 1.9_f32);
+            // The hidden wall blocks; the ghost does not.
+            assert!(w.intersects_obstacle(&Body::ERRATIC, [1.0, 0.0, 0.0]));
+            assert!(!w.intersects_obstacle(&Body::ERRATIC, [2.0, 0.0, 0.0]));
+            assert!(!w.point_is_free(1.0, 0.0) && w.point_is_free(2.0, 0.0) && !w.point_is_free(3.0, 0.0));
+            let mut w = w;
+            w.set_robot_poses(&[[2.0, 0.0, 0.0]]).unwrap();
+            assert!(w.collisions().is_empty());
+            w.set_robot_poses(&[[1.0, 0.0, 0.0]]).unwrap();
+            assert_eq!(w.collisions().iter().map(|(_, c)| c.other).collect::<Vec<_>>(), [Hit::Obstacle(0)]);
+        }
+        let two = vec![Obstacle::rect(0.0, 0.0, 1.0, 1.0); 2];
+        assert_eq!(
+            field_of(World::with_flags(two, vec![ObstacleFlags::default()], vec![], &[])),
+            "world.obstacles"
+        );
+    }
+
+    #[test]
     fn world_bvh_matches_brute_force_on_10000_boxes() {
         let mut seed = 7;
         let obs: Vec<Obstacle> = (0..10_000)
@@ -969,7 +1066,7 @@ mod tests {
         (0..spec.samples)
             .map(|k| {
                 let d = rotate(unit(spec.beam_angle(k)), hc, hs);
-                let all = w.prims.iter().map(|p| p.cast_ray(o, d, spec.range_max)).chain(
+                let all = w.rays.prims.iter().map(|p| p.cast_ray(o, d, spec.range_max)).chain(
                     w.robot_prims.iter().enumerate().map(|(j, p)| {
                         if j == robot {
                             None
