@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import platoon
-from platoon.config.robots import BoxObstacle, PolygonObstacle, pick_sensor
+from platoon.config.robots import BoxObstacle, PolygonObstacle, TurnThenGo, pick_sensor
 from platoon.errors import ConfigError, PlatoonWarning
 
 DATA = Path(__file__).resolve().parent / "data" / "stage"
@@ -48,14 +48,8 @@ STAGE = {
     "simple.world": SICK,
     "uoa_robotics_lab.world": ("ranger:1", "fancysicklaser", 180, 180.0),
 }
-#: Item 5 of issue 11: floorplans with obstacle_return 0 are still solid here.
-OBSTACLE_RETURN_0 = pytest.mark.xfail(
-    strict=True,
-    raises=ConfigError,
-    reason="issue 11 item 5: the floorplan's obstacle_return 0 is not honoured, so a robot "
-    "starts inside it ('robot starts inside an obstacle')",
-)
-XFAIL = {"circuit.world": OBSTACLE_RETURN_0, "fasr_plan.world": OBSTACLE_RETURN_0}
+#: Worlds expected to fail, with their marks (none since obstacle_return 0 is honoured).
+XFAIL: dict[str, Any] = {}
 
 
 def quietly(f: Any, *args: Any, **kw: Any) -> Any:
@@ -86,10 +80,13 @@ def scenario(world: Path, **world_keys: Any) -> platoon.Scenario:
 # --------------------------------------------------------------------------- the raycaster
 
 
-def _edges(mode: platoon.RobotMode) -> np.ndarray:
-    """Every obstacle's edges (E, 4) = x0, y0, x1, y1: polygons and (turned) boxes."""
+def _edges(mode: platoon.RobotMode, everything: bool = False) -> np.ndarray:
+    """Every visible obstacle's edges (E, 4) = x0, y0, x1, y1: polygons and (turned) boxes;
+    with ``everything``, the invisible ones too."""
     out = []
     for o in mode.obstacles:
+        if not (o.visible or everything):
+            continue
         if isinstance(o, PolygonObstacle):
             p = np.asarray(o.points, dtype=float)
         elif isinstance(o, BoxObstacle):
@@ -111,13 +108,15 @@ def _box_edges(pose: np.ndarray, size: tuple[float, float]) -> np.ndarray:
     return np.column_stack([p, np.roll(p, -1, axis=0)])
 
 
-def reference_scan(mode: platoon.RobotMode, poses: np.ndarray, i: int) -> np.ndarray:
+def reference_scan(
+    mode: platoon.RobotMode, poses: np.ndarray, i: int, everything: bool = False
+) -> np.ndarray:
     """Robot ``i``'s readings at ``poses`` (N, 3), float64 ray-segment intersections against
     the obstacles' edges and the other robots' box bodies, as float32 laser readings."""
     laser = mode.laser
     assert laser is not None and mode.robot.body.size is not None
     others = [_box_edges(p, mode.robot.body.size) for j, p in enumerate(poses) if j != i]
-    edges = np.concatenate([_edges(mode), *others])
+    edges = np.concatenate([_edges(mode, everything), *others])
     x, y, th = poses[i]
     mx, my, mth = laser.mount
     ox, oy = x + math.cos(th) * mx - math.sin(th) * my, y + math.sin(th) * mx + math.cos(th) * my
@@ -195,6 +194,54 @@ def test_boundary_walls_are_obstacles() -> None:
     walled, open_ = (quietly(platoon.simulate, s).scan[0] for s in (sc, bare))
     changed = walled != open_
     assert changed.sum() > 50 and (open_[changed] == 8).all() and (walled[changed] < 8).all()
+
+
+def test_obstacle_and_ranger_return_are_the_flags() -> None:
+    sc = scenario(DATA / "flags.world")
+    mode = sc.robot_mode
+    # Stage's obstacles (obstacle_return 1) first, then its markers, each in file order.
+    by_name = dict(zip(("hidden", "post", "ghost"), mode.obstacles, strict=True))
+    assert len(mode.obstacles) == 3  # "inert" (neither flag) is left out
+    assert (by_name["hidden"].contact, by_name["hidden"].visible) == (True, False)
+    assert (by_name["ghost"].contact, by_name["ghost"].visible) == (False, True)
+    assert (by_name["post"].contact, by_name["post"].visible) == (True, True)
+    # Robot a's scans against the raycaster without the hidden wall; with it they differ.
+    traj = check_scans(sc, [0])
+    row = int(np.flatnonzero(np.isclose(traj.t, traj.scan_t[0]))[0])
+    ahead = sc.robot_mode.laser.samples // 2
+    assert traj.scan[0, 0, ahead] == pytest.approx(2.0, abs=0.05)  # the ghost's near face
+    seen = reference_scan(mode, traj.pose[row], 0, everything=True)
+    assert (seen != traj.scan[0, 0]).sum() > 20 and seen[ahead] == pytest.approx(0.9)
+    # The core agrees: a ray stops at the ghost, a body in the hidden wall touches it.
+    w = platoon._core.World(
+        [o.to_dict() for o in mode.obstacles],
+        {"type": "disc", "radius": 0.1},
+        np.array([[5.0, 5.0, 0]]),
+    )
+    assert w.cast_ray([-1, 0], [1, 0], 10.0)[:2] == (pytest.approx(2.0), "obstacle")
+    assert w.intersects_obstacle(0, [0, 0, 0]) and not w.intersects_obstacle(0, [1.5, 0, 0])
+    assert not w.point_is_free(0, 0) and w.point_is_free(1.5, 0)
+
+
+def test_a_robot_drives_through_a_non_contact_obstacle() -> None:
+    sc = scenario(DATA / "flags.world").with_(steps=40)
+    mode = sc.robot_mode
+    # No stop for what the laser sees (robot b, inside the ghost, reads 0 in every beam).
+    robot = dataclasses.replace(mode.robot, controller=TurnThenGo(stop_range=0.0))
+    sc = sc.with_(robot_mode=dataclasses.replace(mode, robot=robot))
+    traj = quietly(platoon.simulate, sc)
+    names, who = traj.events["names"], traj.events["robot"]
+    # Robot b starts inside the ghost and drives through it without a stall or collision;
+    # robot a, driving at the hidden wall it cannot see, stalls against it.
+    assert not np.isin(names[who == 1], ["stall", "collision"]).any()
+    assert np.hypot(*(traj.pose[-1, 1, :2] - traj.pose[0, 1, :2])) > 0.3
+    assert "stall" in names[who == 0]
+    assert traj.pose[:, 0, 0].max() < -0.1 - 0.15 + 1e-9  # its body never enters the wall
+    # As an ordinary obstacle the ghost refuses that start.
+    mode = sc.robot_mode
+    solid = tuple(dataclasses.replace(o, contact=True) for o in mode.obstacles)
+    with pytest.raises(ConfigError, match="robot 1 starts inside an obstacle"):
+        sc.with_(robot_mode=dataclasses.replace(mode, world=platoon.World(obstacles=solid)))
 
 
 def test_a_laser_named_so_beats_more_samples_and_its_mount_is_composed() -> None:
@@ -303,9 +350,31 @@ def test_stage_example_world_runs(name: str) -> None:
     walls = sum(len(fp.boundary_rectangles()) for fp in sw.floorplans)
     boxes = sum(len(fp.rectangles()) for fp in sw.floorplans)
     assert walls == 4 * sum(fp.boundary for fp in sw.floorplans)
+    # Every piece robots touch (obstacle_return 1) is here; the others only if the laser
+    # sees them (ranger_return >= 0 and at the rays' height).
     blocks = sum(len(o.footprint()) for o in sw.obstacles)
-    assert len(mode.obstacles) == blocks + boxes + walls
+    solid = [fp for fp in sw.floorplans if fp.obstacle_return]
+    boxes = sum(len(fp.rectangles()) + len(fp.boundary_rectangles()) for fp in solid)
+    assert sum(o.contact for o in mode.obstacles) == blocks + boxes
+    assert all(o.contact or o.visible for o in mode.obstacles)
     if walls:  # the last four obstacles are the last floorplan's walls
         assert "boundary" in mode.world.origins[f"world.obstacles[{len(mode.obstacles) - 1}]"]
     n = sc.n_robots
     check_scans(sc, sorted({0, n // 2, n - 1}))
+
+
+def test_obstacle_flags_round_trip_and_are_checked() -> None:
+    w = platoon.World(
+        obstacles=[
+            {"type": "disc", "center": [0, 0], "radius": 1, "visible": False},
+            {"type": "box", "center": [3, 0], "half_extents": [1, 1], "contact": False},
+            {"type": "polyline", "points": [[0, 5], [1, 5]]},
+        ]
+    )
+    tables = w.to_dict()["obstacles"]
+    assert tables[0]["visible"] is False and "contact" not in tables[0]
+    assert tables[1]["contact"] is False and "visible" not in tables[1]
+    assert "contact" not in tables[2] and "visible" not in tables[2]
+    assert platoon.World(obstacles=tables) == w
+    with pytest.raises(ConfigError, match=r"world.obstacles\[0\].contact"):
+        platoon.World(obstacles=[{"type": "disc", "center": [0, 0], "radius": 1, "contact": 1}])

@@ -449,13 +449,26 @@ def _laser(value: Any, base: Laser | None = None) -> Laser | None:
 @dataclass(frozen=True)
 class Obstacle:
     """Base of the static obstacles; each subclass is one ``world.obstacles[i].type``. Their
-    numbers are checked by the core when the :class:`World` is built."""
+    numbers are checked by the core when the :class:`World` is built.
 
+    ``contact`` (Stage's ``obstacle_return``): robots touch it (contacts, stalls, collisions,
+    the start check). ``visible`` (Stage's ``ranger_return >= 0``): lasers and rays see it."""
+
+    contact: bool = field(default=True, kw_only=True)
+    visible: bool = field(default=True, kw_only=True)
     type: ClassVar[str] = ""
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "contact", _bool("obstacle.contact", self.contact))
+        object.__setattr__(self, "visible", _bool("obstacle.visible", self.visible))
+
     def to_dict(self) -> dict[str, Any]:
-        """The obstacle as a table (and as the core takes it)."""
-        return {"type": self.type, **_set_fields(self)}
+        """The obstacle as a table (and as the core takes it); the flags only when false."""
+        d = {"type": self.type, **_set_fields(self)}
+        for flag in ("contact", "visible"):
+            if d[flag]:
+                del d[flag]
+        return d
 
 
 @dataclass(frozen=True)
@@ -468,6 +481,7 @@ class BoxObstacle(Obstacle):
     type: ClassVar[str] = "box"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         object.__setattr__(self, "center", _vector("obstacle.center", self.center, 2, finite=False))
         he = _vector("obstacle.half_extents", self.half_extents, 2, finite=False)
         object.__setattr__(self, "half_extents", he)
@@ -483,6 +497,7 @@ class DiscObstacle(Obstacle):
     type: ClassVar[str] = "disc"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         object.__setattr__(self, "center", _vector("obstacle.center", self.center, 2, finite=False))
         object.__setattr__(self, "radius", _real("obstacle.radius", self.radius))
 
@@ -495,6 +510,7 @@ class ConvexObstacle(Obstacle):
     type: ClassVar[str] = "convex"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         object.__setattr__(self, "points", _points("obstacle.points", self.points))
 
 
@@ -506,6 +522,7 @@ class PolygonObstacle(Obstacle):
     type: ClassVar[str] = "polygon"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         object.__setattr__(self, "points", _points("obstacle.points", self.points))
 
 
@@ -518,6 +535,7 @@ class PolylineObstacle(Obstacle):
     type: ClassVar[str] = "polyline"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         object.__setattr__(self, "points", _points("obstacle.points", self.points))
         object.__setattr__(self, "closed", _bool("obstacle.closed", self.closed))
 
@@ -617,12 +635,26 @@ class World(_PicklesFields):
         if sw is None:
             return ()
         out: list[tuple[Obstacle, str]] = []
-        for o in sw.obstacles:
+        # Stage's flags: obstacle_return 0 (markers, map.inc's floorplan) is no contact;
+        # ranger_return < 0, or a body the laser's rays pass over or under, is invisible to
+        # it. A piece with neither flag does nothing here and is left out.
+        s = self.sensor
+        ray_z = None if s is None else sw.robots[0].pose.z + s.mount.z
+        for o in (*sw.obstacles, *sw.markers):
             where = _where_shape(o, ("pose", "size"))
-            for poly in o.footprint():
+            base = o.body_pose.z
+            zs = [(base + b.z[0], base + b.z[1]) for b in o.blocks] or [(base, base + o.size.z)]
+            for poly, z in zip(o.footprint(), zs, strict=True):
+                flags = _stage_flags(o, ray_z, z)
+                if flags is None:
+                    continue
                 points = [(float(x), float(y)) for x, y in np.asarray(poly)]
-                out.append((PolygonObstacle(points=tuple(points)), where))
+                out.append((PolygonObstacle(points=tuple(points), **flags), where))
         for fp in sw.floorplans:
+            base = fp.body_pose.z
+            flags = _stage_flags(fp, ray_z, (base, base + fp.size.z))
+            if flags is None:
+                continue
             where = _where_shape(fp, ("bitmap", "pose", "size"))
             walls = _where_shape(fp, ("boundary", "pose", "size"))
             # Stage's boundary 1: four 0.01 m walls inside the size box's edges, after the map.
@@ -633,6 +665,7 @@ class World(_PicklesFields):
                 box = BoxObstacle(
                     center=(0.5 * x0 + 0.5 * x1, 0.5 * y0 + 0.5 * y1),
                     half_extents=(0.5 * x1 - 0.5 * x0, 0.5 * y1 - 0.5 * y0),
+                    **flags,
                 )
                 out.append((box, at))
         return tuple(out)
@@ -688,6 +721,15 @@ class World(_PicklesFields):
 #: Words in a ranger's model or macro name that say it is a laser scanner (``topurg``: the
 #: Hokuyo URG; ``lms``, ``sick``: SICK's; ``hokuyo``), not a sonar or an IR ring.
 LASER_WORDS = ("laser", "lms", "sick", "hokuyo", "urg")
+
+
+def _stage_flags(model: Any, ray_z: float | None, z: tuple[float, float]) -> dict[str, bool] | None:
+    """A Stage piece's obstacle flags: ``contact`` is ``obstacle_return``, ``visible`` is
+    Stage's ranger test: ``ranger_return >= 0`` and the rays' height ``ray_z`` (None: no
+    laser, not tested) within the piece's z range ``z``; None when it has neither."""
+    seen = model.ranger_return >= 0 and (ray_z is None or z[0] <= ray_z <= z[1])
+    flags = {"contact": bool(model.obstacle_return), "visible": seen}
+    return flags if any(flags.values()) else None
 
 
 def _laser_like(s: Any) -> bool:
