@@ -378,3 +378,14 @@ def test_obstacle_flags_round_trip_and_are_checked() -> None:
     assert platoon.World(obstacles=tables) == w
     with pytest.raises(ConfigError, match=r"world.obstacles\[0\].contact"):
         platoon.World(obstacles=[{"type": "disc", "center": [0, 0], "radius": 1, "contact": 1}])
+
+
+def test_the_stage_laser_bench_builds_its_worlds() -> None:
+    from platoon.bench import stage_laser
+
+    if stage_laser.find_worlds() is None:
+        pytest.skip(f"Stage's example worlds are not here ({STAGE_WORLDS})")
+    obstacles, body, poses, laser = stage_laser.scene(STAGE_WORLDS / "benchmark/cave.world")
+    assert poses.shape == (100, 3) and laser["samples"] == 180 and len(obstacles) == 247
+    w = platoon._core.World(obstacles, body, poses, laser=laser, threads=2)
+    assert w.scan().shape == (100, 180)

@@ -289,7 +289,8 @@ def _bench(args: argparse.Namespace) -> int:
         argv = ["platoon bench"]
         if name == "step":
             argv += [*(["--quick"] if args.quick else []), "--runs", str(args.runs)]
-        code = f"import sys; sys.argv = {argv!r}; from platoon.bench.{name} import main; main()"
+        module = {"stage": "stage_laser"}.get(name, name)
+        code = f"import sys; sys.argv = {argv!r}; from platoon.bench.{module} import main; main()"
         status = subprocess.run([sys.executable, "-c", code], env=env, check=False).returncode
         if status:
             return status
@@ -337,7 +338,7 @@ def parser() -> argparse.ArgumentParser:
     sc = sub.add_parser("scenarios", help="list the built-in scenarios")
     sc.set_defaults(func=_scenarios)
     bench = sub.add_parser("bench", help="time the core beside NumPy (see BENCHMARKS.md)")
-    bench.add_argument("which", nargs="?", default="all", choices=["all", "step", "laser"])
+    bench.add_argument("which", nargs="?", default="all", choices=["all", "step", "laser", "stage"])
     bench.add_argument("--quick", action="store_true", help="smaller sizes")
     bench.add_argument(
         "--runs",
