@@ -429,19 +429,24 @@ def paths_figure(traj: Trajectory) -> Figure:
     return _finish(fig, traj, "robots' paths", len(robots), (), lines=True)
 
 
+def _time_series(
+    traj: Trajectory, size: tuple[float, float]
+) -> tuple[Figure, Any, Any, Any, np.ndarray, np.ndarray, np.ndarray]:
+    """A figure of one axes over time for the robots shown: the figure, its axes, the colour
+    bar's axes (or None), the robots' colours, the rows and robots drawn, and their times."""
+    fig = _new_figure(size)
+    grid, cax = _data_grid(fig, traj, 1, 1)
+    rows = thin_rows(len(traj))
+    return fig, grid[0][0], cax, robot_colors(traj), rows, shown_robots(traj), traj.t[rows]
+
+
 @_quiet_overflow
 def w_figure(traj: Trajectory) -> Figure:
     """Where each robot sits relative to the target: w_i - w* over time (rad), wrapped to
     (-period/2, period/2] on a closed path (a line breaks where it wraps), with the time from
     which the order along the path stays fixed. Many robots are coloured by final rank, so the
     order emerging shows as the colours sorting themselves."""
-    fig = _new_figure((9.0, 4.5))
-    grid, cax = _data_grid(fig, traj, 1, 1)
-    ax = grid[0][0]
-    colors = robot_colors(traj)
-    rows = thin_rows(len(traj))
-    robots = shown_robots(traj)
-    t = traj.t[rows]
+    fig, ax, cax, colors, rows, robots, t = _time_series(traj, (9.0, 4.5))
     period = traj.period
     rel = _shown(w_offsets(traj, rows, robots))
     for k, i in enumerate(robots):
@@ -463,13 +468,7 @@ def w_figure(traj: Trajectory) -> Figure:
 def repulsion_figure(traj: Trajectory) -> Figure:
     """The repulsion term Kw D mu_i of each robot over time; on a symlog axis, linear over the
     range of the run's second half, when the start's spikes exceed that (:func:`spike_threshold`)."""
-    fig = _new_figure((9.0, 4.5))
-    grid, cax = _data_grid(fig, traj, 1, 1)
-    ax = grid[0][0]
-    colors = robot_colors(traj)
-    rows = thin_rows(len(traj))
-    robots = shown_robots(traj)
-    t = traj.t[rows]
+    fig, ax, cax, colors, rows, robots, t = _time_series(traj, (9.0, 4.5))
     rep = _shown(traj.repulsion[np.ix_(rows, robots)])
     for k, i in enumerate(robots):
         ax.plot(t, rep[:, k], **_line_style(traj, colors, i))
@@ -551,13 +550,7 @@ def path_error_figure(traj: Trajectory) -> Figure:
     """The distance to the path |x - f(w)| of each robot over time on a log axis (thin lines)
     and its median over all robots (bold black)."""
     n = traj.n_robots
-    fig = _new_figure((9.0, 4.8))
-    grid, cax = _data_grid(fig, traj, 1, 1)
-    ax = grid[0][0]
-    colors = robot_colors(traj)
-    rows = thin_rows(len(traj))
-    robots = shown_robots(traj)
-    t = traj.t[rows]
+    fig, ax, cax, colors, rows, robots, t = _time_series(traj, (9.0, 4.8))
     err = _positive(norm(traj.path_error[np.ix_(rows, robots)], axis=2))
     for k, i in enumerate(robots):
         style = _line_style(traj, colors, i)
