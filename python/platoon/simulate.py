@@ -350,11 +350,14 @@ def _simulate_robots(
     from .robots import core_args, event_table, initial_poses
 
     mode = scenario.robot_mode
-    planner = _build(scenario, scenario.integrator, 1)
-    poses = initial_poses(mode, scenario.initial_state[0])
-    sim = _core.RobotSimulation(
-        planner, np.ascontiguousarray(poses), threads=threads, **core_args(mode)
-    )
+    # The scenario's check built one on the default threads, untouched: the first run takes it.
+    sim = scenario._memo.pop("robot_sim", None) if threads is None else None
+    if sim is None:
+        planner = _build(scenario, scenario.integrator, 1)
+        poses = initial_poses(mode, scenario.initial_state[0])
+        sim = _core.RobotSimulation(
+            planner, np.ascontiguousarray(poses), threads=threads, **core_args(mode)
+        )
     total, every = scenario.steps, scenario.record_every
     samples = max(sim.samples, 1)
     chunk = max(1, CHUNK_ROBOT_STEPS // (scenario.n_robots * (1 + samples // 20)))

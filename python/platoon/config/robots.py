@@ -842,13 +842,14 @@ class RobotMode(_PicklesFields):
                     out[f"robots.pose[{i}]"] = _where(r, "pose")
         return out
 
-    def check(self, planner: Any, x0: np.ndarray) -> None:
+    def check(self, planner: Any, x0: np.ndarray) -> Any:
         """Has the core check every value against the planner (its dt) and the robots' start
         positions ``x0``, as a run would: a ConfigError naming the field, and where a value
-        from the Stage world was written."""
+        from the Stage world was written. Returns the simulation built (on the default
+        threads), ready to run."""
         poses = initial_poses(self, x0)
         with _located(self.origins(x0)):
-            _core.RobotSimulation(planner, np.ascontiguousarray(poses), **core_args(self))
+            return _core.RobotSimulation(planner, np.ascontiguousarray(poses), **core_args(self))
 
     def to_tables(self) -> dict[str, dict[str, Any]]:
         """The ``[robot]``, ``[orchestration]``, ``[laser]`` and ``[world]`` tables."""

@@ -368,7 +368,10 @@ class Scenario(_PicklesFields):
             # _build, so that its arguments are converted in one place (and memoised).
             from ..simulate import _build
 
-            self.robot_mode.check(_build(self, self.integrator, 1), self.initial_state[0])
+            # The simulation built for the check is kept for the first run (simulate takes it
+            # once), so a run does not build the world a second time.
+            planner = _build(self, self.integrator, 1)
+            self._memo["robot_sim"] = self.robot_mode.check(planner, self.initial_state[0])
 
     @cached_property
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
