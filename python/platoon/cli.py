@@ -283,12 +283,23 @@ def _bench(args: argparse.Namespace) -> int:
 
     if args.runs < 1:
         raise ConfigError("--runs", f"must be >= 1, got {args.runs}")
+    if args.family is not None:
+        families = ("even", "random", "crowded")  # platoon.bench.step.FAMILIES
+        names = [f.strip() for f in args.family.split(",")]
+        if not all(f in families for f in names):
+            raise ConfigError(
+                "--family", f"must be names of {', '.join(families)}, got {args.family!r}"
+            )
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")  # idle OpenBLAS threads spin otherwise
     which = ["step", "laser"] if args.which == "all" else [args.which]
     for name in which:
         argv = ["platoon bench"]
         if name == "step":
             argv += [*(["--quick"] if args.quick else []), "--runs", str(args.runs)]
+            if args.family is not None:
+                argv += ["--family", args.family]
+        elif name == "memory" and args.quick:
+            argv += ["--quick"]
         module = {"stage": "stage_laser"}.get(name, name)
         code = f"import sys; sys.argv = {argv!r}; from platoon.bench.{module} import main; main()"
         status = subprocess.run([sys.executable, "-c", code], env=env, check=False).returncode
@@ -338,8 +349,14 @@ def parser() -> argparse.ArgumentParser:
     sc = sub.add_parser("scenarios", help="list the built-in scenarios")
     sc.set_defaults(func=_scenarios)
     bench = sub.add_parser("bench", help="time the core beside NumPy (see BENCHMARKS.md)")
-    bench.add_argument("which", nargs="?", default="all", choices=["all", "step", "laser", "stage"])
+    bench.add_argument(
+        "which", nargs="?", default="all", choices=["all", "step", "laser", "stage", "memory"]
+    )
     bench.add_argument("--quick", action="store_true", help="smaller sizes")
+    bench.add_argument(
+        "--family",
+        help="step: comma-separated start families, of even, random, crowded (default: all)",
+    )
     bench.add_argument(
         "--runs",
         type=int,
