@@ -13,7 +13,9 @@ import pytest
 import platoon
 from platoon.bench import step
 
-nb = pytest.importorskip("platoon.bench.numba_dgvf", reason="numba is in the test extra")
+nb = step.numba_module()
+# numba is in the test extra; without it only its own tests are skipped.
+needs_numba = pytest.mark.skipif(nb is None, reason="numba not installed (the test extra has it)")
 
 
 @pytest.mark.parametrize("kind", ["circle", "lissajous"])
@@ -64,6 +66,7 @@ REPULSIONS = ["bounded", "paper"]
 # The whole run from the same start, where rounding (the core's sincos against libm's, an ulp
 # apart) is not amplified: close encounters under the paper's 1/(s - r) and crowded platoons
 # of 100 amplify it chaotically within 50 steps, so those are checked step by step below.
+@needs_numba
 @pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("family", FAMILIES)
 @pytest.mark.parametrize(("repulsion", "n"), [("bounded", 3), ("bounded", 100), ("paper", 3)])
@@ -83,6 +86,7 @@ def test_numba_kernel_runs_as_the_core(family, repulsion, n, threads):
 
 # Step by step from the core's own rows: every family and repulsion, the parallel kernel too,
 # a lissajous path, and platoons past the core's sorted-storage threshold.
+@needs_numba
 @pytest.mark.parametrize("family", FAMILIES)
 @pytest.mark.parametrize("repulsion", REPULSIONS)
 @pytest.mark.parametrize(("kind", "n"), [("circle", 100), ("lissajous", 5000)])
@@ -99,6 +103,7 @@ def test_numba_step_equals_the_core_step(family, repulsion, kind, n):
             assert ws == pytest.approx(float(traj.w_star[upto]), abs=1e-12)
 
 
+@needs_numba
 def test_numba_rollout_and_batch_equal_the_core():
     sc = platoon.load_scenario("reference-circle-3")
     traj = platoon.simulate(sc, progress=False)
@@ -123,7 +128,7 @@ def test_numba_rollout_and_batch_equal_the_core():
     np.testing.assert_allclose(gap_max, res.summary["final_gap_max"], atol=1e-9)
 
 
-@pytest.mark.parametrize("impl", ["core", "numba", "numpy"])
+@pytest.mark.parametrize("impl", ["core", pytest.param("numba", marks=needs_numba), "numpy"])
 def test_memory_child_measures_a_run(impl):
     from platoon.bench import memory
 
@@ -137,6 +142,7 @@ def test_step_bench_cells_run_small():
     """The bench's measuring functions run on a small size (no timing asserted)."""
     steady, first = step.measure("crowded", "circle", 50, nb)
     for cell in (steady, first):
-        rates = (cell.core1, cell.core2, cell.numba1, cell.numba2, cell.numpy)
+        rates = [cell.core1, cell.core2, cell.numpy]
+        rates += [cell.numba1, cell.numba2] if nb is not None else []
         assert all(math.isfinite(r) and r > 0 for r in rates)
     assert 1 <= first.numpy_steps <= step.FIRST
