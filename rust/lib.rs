@@ -5,6 +5,7 @@
 //! logging and plotting. The pyo3 bindings sit behind the `python` feature so that `cargo test`
 //! runs the pure-Rust tests without Python.
 
+pub mod bucket;
 pub mod error;
 pub mod field;
 pub mod integrate;

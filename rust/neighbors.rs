@@ -1,5 +1,6 @@
 //! Neighbour sums mu_i = sum_k alpha(|w_ik|) sign(w_ik) over the w-neighbourhood of each robot.
 
+use crate::bucket;
 use crate::math::{wrapped_diff, Real};
 use crate::repulsion::{Repulsion, RepulsionKind};
 use rayon::prelude::*;
@@ -85,6 +86,8 @@ pub struct Neighborhood {
     /// Sorted platoons: every sum by logical position (0 at `start`), computed in `prepare`
     /// (see [`Neighborhood::fill_sums`]).
     by_position: Vec<Real>,
+    /// The counting sort's scratch.
+    scratch: bucket::Scratch,
 }
 
 impl Neighborhood {
@@ -100,13 +103,15 @@ impl Neighborhood {
             pair_sums(w, period, rep, &mut self.sums);
             return;
         }
-        match repair(w, &mut self.order, &mut self.rank, self.start, period.is_some(), parallel) {
-            Some(start) => self.start = start,
-            None => {
-                full_sort(w, &mut self.order, &mut self.rank, parallel);
-                self.start = 0;
-            }
-        }
+        self.start = sort(
+            w,
+            &mut self.order,
+            &mut self.rank,
+            self.start,
+            period.is_some(),
+            parallel,
+            &mut self.scratch,
+        );
         self.fill_sums(w, period, rep, parallel);
     }
 
@@ -456,6 +461,10 @@ pub(crate) trait Sortable {
     fn before(&self, p: usize, q: usize) -> bool;
     /// Exchanges the robots at positions `p` and `q`.
     fn swap(&mut self, p: usize, q: usize);
+    /// The w of the robot at position `p`.
+    fn key(&self, p: usize) -> Real;
+    /// The index of the robot at position `p`.
+    fn id(&self, p: usize) -> Idx;
 }
 
 /// The robots' order as an index array (and its rank table).
@@ -477,30 +486,57 @@ impl Sortable for Order<'_> {
         self.rank[self.order[p] as usize] = p as Idx;
         self.rank[self.order[q] as usize] = q as Idx;
     }
+    #[inline(always)]
+    fn key(&self, p: usize) -> Real {
+        self.w[self.order[p] as usize]
+    }
+    #[inline(always)]
+    fn id(&self, p: usize) -> Idx {
+        self.order[p]
+    }
 }
 
-/// Repairs the previous `order` (and its `rank` table) into the sorted order of `w`, circular
-/// from the returned start on a closed path, in one scan of adjacent pairs (parallel with
-/// `parallel`) plus work proportional to the robots out of place (serial); `None` when the
-/// order is too scrambled (or missing) to be worth it.
-fn repair(
+/// Sorts `order` (and its `rank` table) into the order of `w`, circular from the returned
+/// start on a closed path: the previous order repaired when few robots changed places
+/// (one scan of adjacent pairs, parallel with `parallel`, plus work proportional to the robots
+/// out of place), else counted into buckets ([`bucket::sort`]), or sorted from scratch when
+/// there is no previous order.
+fn sort(
     w: &[Real],
-    order: &mut [Idx],
-    rank: &mut [Idx],
+    order: &mut Vec<Idx>,
+    rank: &mut Vec<Idx>,
     start: usize,
     circular: bool,
     parallel: bool,
-) -> Option<usize> {
+    scratch: &mut bucket::Scratch,
+) -> usize {
     let n = w.len();
     if order.len() != n || rank.len() != n || start >= n.max(1) {
-        return None;
+        full_sort(w, order, rank, parallel);
+        return 0;
     }
     if n < 2 {
-        return Some(0);
+        return 0;
     }
     let mut seq = Order { w, order, rank };
     let bad = descents(&seq, n, circular, parallel);
-    fix(&mut seq, n, start, circular, bad)
+    let strategy = bucket::strategy();
+    let repair = match strategy {
+        bucket::Strategy::Auto => bad.len() <= n / crate::sim::sorted::REPAIR_MAX_SHARE,
+        bucket::Strategy::Repair => true,
+        bucket::Strategy::Counting => false,
+    };
+    if repair {
+        if let Some(start) = fix(&mut seq, n, start, circular, bad) {
+            return start;
+        }
+    }
+    if strategy == bucket::Strategy::Repair {
+        full_sort(w, order, rank, parallel);
+    } else {
+        bucket::sort(&mut seq, n, start, scratch);
+    }
+    0
 }
 
 /// The positions of `seq` (of `n` robots) whose robot sorts before its predecessor's

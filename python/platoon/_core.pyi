@@ -16,6 +16,7 @@ __all__ = [
     "__version__",
     "_panic_for_test",
     "_panic_in_pool_for_test",
+    "_sort_strategy",
     "alpha",
     "auto_coordination_gain",
 ]
@@ -251,3 +252,8 @@ def _panic_for_test(message: str) -> None:
 
 def _panic_in_pool_for_test(message: str) -> None:
     """Panics on a worker thread of a parallel run (raises SimulationError)."""
+
+def _sort_strategy(name: str | None = None) -> str:
+    """Sets how large platoons keep their order ("auto", "repair" or "counting"; None keeps
+    it) for every simulation in the process; returns the strategy before. Each gives the same
+    numbers: for tests and benchmarks."""

@@ -88,6 +88,33 @@ fn panic_in_pool_for_test(py: Python<'_>, message: &str) -> PyResult<()> {
     })
 }
 
+/// Sets how large platoons keep their order between steps, for every simulation in the
+/// process: "auto" (the default), "repair" or "counting" (see [`crate::bucket::Strategy`]).
+/// Each gives the same numbers; tests and benchmarks compare them. Returns the one before.
+#[pyfunction]
+#[pyo3(name = "_sort_strategy", signature = (name=None))]
+fn sort_strategy(name: Option<&str>) -> PyResult<&'static str> {
+    use crate::bucket::{set_strategy, strategy, Strategy};
+    let before = match strategy() {
+        Strategy::Auto => "auto",
+        Strategy::Repair => "repair",
+        Strategy::Counting => "counting",
+    };
+    match name {
+        None => {}
+        Some("auto") => set_strategy(Strategy::Auto),
+        Some("repair") => set_strategy(Strategy::Repair),
+        Some("counting") => set_strategy(Strategy::Counting),
+        Some(other) => {
+            return Err(ConfigError::new_err((
+                "strategy",
+                format!("must be one of auto, repair, counting, got {other:?}"),
+            )))
+        }
+    }
+    Ok(before)
+}
+
 /// The compiled core of platoon.
 #[pymodule(gil_used = false)]
 pub mod _core {
@@ -104,7 +131,7 @@ pub mod _core {
     #[pymodule_export]
     use super::world::PyWorld;
     #[pymodule_export]
-    use super::{panic_for_test, panic_in_pool_for_test};
+    use super::{panic_for_test, panic_in_pool_for_test, sort_strategy};
 
     use pyo3::prelude::*;
 

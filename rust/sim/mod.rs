@@ -4,7 +4,7 @@ pub mod batch;
 mod lanes;
 pub mod point;
 pub mod robots;
-mod sorted;
+pub(crate) mod sorted;
 pub mod summary;
 
 pub use batch::{Batch, Out, RowSink};

@@ -15,6 +15,7 @@
 //! [`crate::integrate::euler_step`] (the same sums in the same order, the same law and update),
 //! so the steps are bit-identical to the general loop's, for any thread count.
 
+use crate::bucket;
 use crate::field::{Field, PAR_CHUNK};
 use crate::integrate::euler_update;
 use crate::math::{lanes_of, Real, Vector, LANES};
@@ -22,6 +23,10 @@ use crate::neighbors::{before, descents, fix, sorted_by_w, walk, Idx, Sortable, 
 use crate::path::Path;
 use crate::sim::point::Slots;
 use rayon::prelude::*;
+
+/// The repair runs when at most one robot in this many changed places in a step; more, and
+/// the counting sort does.
+pub(crate) const REPAIR_MAX_SHARE: usize = 16;
 
 /// The robots of a platoon by position in their sorted order (circular from `start` on a
 /// closed path), for unrecorded Euler steps.
@@ -35,6 +40,17 @@ pub(crate) struct SortedPlatoon<const D: usize> {
     id: Vec<Idx>,
     /// Position of the smallest w (0 on open paths).
     start: usize,
+    /// The counting sort's second storage (it moves the robots from one to the other; its w
+    /// is `next`, free between steps) and buckets, allocated on its first use.
+    spare: Spare<D>,
+}
+
+/// See [`SortedPlatoon::spare`].
+#[derive(Debug, Clone, Default)]
+struct Spare<const D: usize> {
+    x: Vec<Vector<D>>,
+    id: Vec<Idx>,
+    counts: Vec<u32>,
 }
 
 /// The three arrays that move together when robots change places.
@@ -54,6 +70,14 @@ impl<const D: usize> Sortable for Storage<'_, D> {
         self.x.swap(p, q);
         self.w.swap(p, q);
         self.id.swap(p, q);
+    }
+    #[inline(always)]
+    fn key(&self, p: usize) -> Real {
+        self.w[p]
+    }
+    #[inline(always)]
+    fn id(&self, p: usize) -> Idx {
+        self.id[p]
     }
 }
 
@@ -75,19 +99,96 @@ impl<const D: usize> SortedPlatoon<D> {
         self.reorder(bad, circular, parallel);
     }
 
-    /// Sorts the storage given its descents `bad` (see [`fix`]), or from scratch when it is too
-    /// scrambled for that.
+    /// Sorts the storage given its descents `bad` (see [`fix`]): by the repair when few robots
+    /// changed places, else (or when the repair finds them too far from their places) by the
+    /// counting sort ([`Self::counting_sort`]); both leave the one order of [`before`].
     fn reorder(&mut self, bad: Vec<usize>, circular: bool, parallel: bool) {
-        let (n, start) = (self.w.len(), self.start);
-        if let Some(start) = fix(&mut self.storage(), n, start, circular, bad) {
-            self.start = start;
+        if self.repaired(bad, circular) {
             return;
         }
+        if bucket::strategy() == bucket::Strategy::Repair {
+            self.comparison_sort(parallel);
+        } else {
+            self.counting_sort(parallel);
+        }
+    }
+
+    /// A comparison sort of the storage ([`bucket::Strategy::Repair`]'s when the repair gives
+    /// up: O(N log N), each comparison a gather).
+    fn comparison_sort(&mut self, parallel: bool) {
         let (w, id) = (&self.w, &self.id);
-        let from = sorted_by_w(n, |p| (w[p], id[p]), parallel);
+        let from = sorted_by_w(w.len(), |p| (w[p], id[p]), parallel);
         self.x = from.iter().map(|&p| self.x[p as usize]).collect();
         self.w = from.iter().map(|&p| self.w[p as usize]).collect();
         self.id = from.iter().map(|&p| self.id[p as usize]).collect();
+        self.start = 0;
+    }
+
+    /// The repair of [`Self::reorder`] when it is the strategy and succeeds; false when the
+    /// counting sort must follow.
+    fn repaired(&mut self, bad: Vec<usize>, circular: bool) -> bool {
+        let (n, start) = (self.w.len(), self.start);
+        let repair = match bucket::strategy() {
+            bucket::Strategy::Auto => bad.len() <= n / REPAIR_MAX_SHARE,
+            bucket::Strategy::Repair => true,
+            bucket::Strategy::Counting => false,
+        };
+        if repair {
+            if let Some(start) = fix(&mut self.storage(), n, start, circular, bad) {
+                self.start = start;
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Sorts the storage by counting into buckets ([`bucket`]), on the current rayon pool's
+    /// threads with `parallel` (the same order either way).
+    fn counting_sort(&mut self, parallel: bool) {
+        let job = self.sort_job();
+        let parts = if parallel { rayon::current_num_threads() } else { 1 };
+        if parts == 1 {
+            // SAFETY: one part has every bucket (`sort_job`'s arrays, nothing else meanwhile).
+            unsafe { job.part(0, 1) };
+        } else {
+            // SAFETY: parts 0..parts, each once, disjoint as `SortJob::part` says.
+            (0..parts).into_par_iter().for_each(|v| unsafe { job.part(v, parts) });
+        }
+        self.sorted();
+    }
+
+    /// Readies the counting sort from the storage into the spare one: the arrays and the
+    /// buckets over the span of w.
+    fn sort_job(&mut self) -> SortJob<D> {
+        let n = self.w.len();
+        assert!(n <= u32::MAX as usize, "robot indices are 32-bit");
+        let (lo, hi) =
+            self.w.iter().fold((Real::INFINITY, Real::NEG_INFINITY), |(lo, hi), &w| (lo.min(w), hi.max(w)));
+        let buckets = bucket::Buckets::new(lo, hi, n);
+        let spare = &mut self.spare;
+        spare.x.resize(n, Vector::<D>::zeros());
+        spare.id.resize(n, 0);
+        spare.counts.resize(buckets.count, 0);
+        self.next.resize(n, 0.0);
+        SortJob {
+            x: Shared(self.x.as_mut_ptr()),
+            w: Shared(self.w.as_mut_ptr()),
+            id: Shared(self.id.as_mut_ptr()),
+            to_x: Shared(spare.x.as_mut_ptr()),
+            to_w: Shared(self.next.as_mut_ptr()),
+            to_id: Shared(spare.id.as_mut_ptr()),
+            counts: Shared(spare.counts.as_mut_ptr()),
+            n,
+            start: self.start,
+            buckets,
+        }
+    }
+
+    /// Makes the spare storage, which the counting sort filled, the storage.
+    fn sorted(&mut self) {
+        std::mem::swap(&mut self.x, &mut self.spare.x);
+        std::mem::swap(&mut self.w, &mut self.next);
+        std::mem::swap(&mut self.id, &mut self.spare.id);
         self.start = 0;
     }
 
@@ -215,19 +316,22 @@ impl<const D: usize> SortedPlatoon<D> {
 
     /// A step's end once every chunk's pass is done: the new w in place and, if every value
     /// is `finite`, the order repaired from the descents `bad` found within the chunks of
-    /// `len` positions and those across them; returns `finite`.
-    fn finish(
-        &mut self,
-        finite: bool,
-        mut bad: Vec<usize>,
-        len: usize,
-        circular: bool,
-        parallel: bool,
-    ) -> bool {
+    /// `len` positions and those across them (or counted, on the rayon pool with `parallel`);
+    /// returns `finite`.
+    fn finish(&mut self, finite: bool, bad: Vec<usize>, len: usize, circular: bool, parallel: bool) -> bool {
+        let (finite, count) = self.end_step(finite, bad, len, circular);
+        if count {
+            self.counting_sort(parallel);
+        }
+        finite
+    }
+
+    /// [`Self::finish`] but for the counting sort, which it says is to follow.
+    fn end_step(&mut self, finite: bool, mut bad: Vec<usize>, len: usize, circular: bool) -> (bool, bool) {
         let n = self.w.len();
         std::mem::swap(&mut self.w, &mut self.next);
         if !finite {
-            return false;
+            return (false, false);
         }
         let (wn, id) = (&self.w, &self.id);
         let descends = |p: usize, q: usize| before(wn[p], wn[q], id[p], id[q]);
@@ -235,8 +339,14 @@ impl<const D: usize> SortedPlatoon<D> {
         if circular && n > 1 && descends(0, n - 1) {
             bad.push(0);
         }
-        self.reorder(bad, circular, parallel);
-        true
+        if self.repaired(bad, circular) {
+            return (true, false);
+        }
+        if bucket::strategy() == bucket::Strategy::Repair {
+            self.comparison_sort(false);
+            return (true, false);
+        }
+        (true, true)
     }
 
     /// Steps on a team of the current rayon pool's threads that stays together for the whole
@@ -271,11 +381,23 @@ impl<const D: usize> SortedPlatoon<D> {
             barrier: SpinBarrier::new(threads),
             lead: Exclusive::new(Lead { sorted: self, between }),
             plan: Exclusive::new(None),
+            sort: Exclusive::new(None),
             done: (0..threads).map(|_| std::sync::Mutex::new((true, Vec::new(), 0))).collect(),
             cursors: (0..threads).map(|v| Cursor(share(v).into())).collect(),
         };
+        // The leader's start of the next step: the chunks' cursors back, and the next plan.
+        // SAFETY (of callers): the leader alone, between two barriers.
+        let next_step = |team: &Team<'_, D, F>, finite: bool| unsafe {
+            for (v, cursor) in team.cursors.iter().enumerate() {
+                cursor.0.store(share(v), Relaxed);
+            }
+            let lead = team.lead.get();
+            *team.plan.get() =
+                (lead.between)(Some(finite)).map(|(w_star, out)| lead.sorted.plan(w_star, out));
+        };
         // SAFETY: each phase's accesses are exclusive as `Team` documents: the leader alone
-        // between the barriers, every thread its own chunks (and reads) during a pass.
+        // between the barriers, every thread its own chunks (and reads) during a pass, its
+        // own part of a sort.
         let work = |k: usize| unsafe {
             if k == 0 {
                 let lead = team.lead.get();
@@ -307,24 +429,36 @@ impl<const D: usize> SortedPlatoon<D> {
                 }
                 *team.done[k].lock().unwrap_or_else(|e| e.into_inner()) = done;
                 team.barrier.wait();
+                // The step's end: the leader alone, then (when the order needs the counting
+                // sort) every thread its part of the sort, then the leader again.
+                let mut finite = true;
                 if k == 0 {
                     let lead = team.lead.get();
-                    let (mut finite, mut bad, mut passed) = (true, Vec::new(), 0);
+                    let (mut all_finite, mut bad, mut passed) = (true, Vec::new(), 0);
                     for d in &team.done {
                         let mut d = d.lock().unwrap_or_else(|e| e.into_inner());
-                        finite &= d.0;
+                        all_finite &= d.0;
                         bad.append(&mut d.1);
                         passed += d.2;
                     }
                     assert_eq!(passed, chunks, "every chunk of a step taken once");
-                    let finite = lead.sorted.finish(finite, bad, PAR_CHUNK, circular, false);
-                    for (v, cursor) in team.cursors.iter().enumerate() {
-                        cursor.0.store(share(v), Relaxed);
+                    let count;
+                    (finite, count) = lead.sorted.end_step(all_finite, bad, PAR_CHUNK, circular);
+                    *team.sort.get() = count.then(|| lead.sorted.sort_job());
+                    if !count {
+                        next_step(&team, finite);
                     }
-                    *team.plan.get() =
-                        (lead.between)(Some(finite)).map(|(w_star, out)| lead.sorted.plan(w_star, out));
                 }
                 team.barrier.wait();
+                if let Some(job) = *team.sort.read() {
+                    job.part(k, threads);
+                    team.barrier.wait();
+                    if k == 0 {
+                        team.lead.get().sorted.sorted();
+                        next_step(&team, finite);
+                    }
+                    team.barrier.wait();
+                }
             }
         };
         rayon::broadcast(|ctx| {
@@ -348,6 +482,64 @@ impl<const D: usize> SortedPlatoon<D> {
             w_star,
             out,
         }
+    }
+}
+
+/// A counting sort of the storage into the spare one, in parts that threads take
+/// ([`SortJob::part`]); pointers valid until either storage next changes.
+#[derive(Clone, Copy)]
+struct SortJob<const D: usize> {
+    x: Shared<Vector<D>>,
+    w: Shared<Real>,
+    id: Shared<Idx>,
+    to_x: Shared<Vector<D>>,
+    to_w: Shared<Real>,
+    to_id: Shared<Idx>,
+    counts: Shared<u32>,
+    n: usize,
+    start: usize,
+    buckets: bucket::Buckets,
+}
+
+impl<const D: usize> SortJob<D> {
+    /// Part `v` of `parts`: the robots of the part's buckets, moved to their places in the
+    /// spare storage and sorted within their buckets. The parts' buckets, and so their
+    /// robots' places, are disjoint ranges: parts may run at once, on any threads.
+    ///
+    /// # Safety
+    /// The arrays are as [`SortedPlatoon::sort_job`] made them, no part runs twice, and
+    /// nothing else accesses the arrays until every part is done.
+    unsafe fn part(&self, v: usize, parts: usize) {
+        let (n, b) = (self.n, &self.buckets);
+        let range = b.share(v, parts);
+        // SAFETY: the storage is only read while the parts run; `counts` has a bucket per
+        // robot and each part its own range of them.
+        let (w, id, x) = unsafe { (self.w.slice(n), self.id.slice(n), self.x.slice(n)) };
+        let counts = unsafe { std::slice::from_raw_parts_mut(self.counts.0.add(range.start), range.len()) };
+        let (below, mine) = bucket::count(range.clone(), n, b, |p| w[p], counts);
+        // SAFETY: the part's robots go to positions below..below + mine of the spare arrays
+        // (the buckets before the part's hold `below` robots): its own range of them.
+        let (to_x, to_w, to_id) = unsafe {
+            (
+                std::slice::from_raw_parts_mut(self.to_x.0.add(below), mine),
+                std::slice::from_raw_parts_mut(self.to_w.0.add(below), mine),
+                std::slice::from_raw_parts_mut(self.to_id.0.add(below), mine),
+            )
+        };
+        bucket::place(
+            range,
+            n,
+            self.start,
+            b,
+            |p| w[p],
+            counts,
+            |p, d| {
+                let d = d - below;
+                (to_x[d], to_w[d], to_id[d]) = (x[p], w[p], id[p]);
+            },
+        );
+        let mut seq = Storage { x: to_x, w: to_w, id: to_id };
+        bucket::buckets_of(below, counts, |a, e| bucket::finish(&mut seq, a - below, e - below));
     }
 }
 
@@ -379,6 +571,8 @@ struct Team<'a, const D: usize, F> {
     barrier: SpinBarrier,
     lead: Exclusive<Lead<'a, D, F>>,
     plan: Exclusive<Option<Plan<D>>>,
+    /// A step's counting sort, when its order needs one.
+    sort: Exclusive<Option<SortJob<D>>>,
     /// Each thread's pass: whether its values were finite, its descents, its chunks.
     done: Vec<std::sync::Mutex<(bool, Vec<usize>, usize)>>,
     /// The next chunk of each thread's share that no thread has taken.

@@ -1,0 +1,311 @@
+//! A counting sort by w for platoons that reorder much of themselves in a step.
+//!
+//! The sorted storage ([`crate::sim`]'s `SortedPlatoon`) and the neighbourhood of the general
+//! loop ([`crate::neighbors::Neighborhood`]) keep the robots' order between steps and repair it
+//! by insertion from the robots that changed places ([`crate::neighbors::fix`]): work in
+//! proportion to how far they moved, the right thing once a platoon has formed. A platoon that
+//! starts at random reorders much of itself every step of its transient; there the repair's
+//! cost grows with the displacements (thousands of places per robot at 10^6 robots) and a
+//! comparison sort costs O(N log N) with every comparison a gather. This sort is O(N) for any
+//! state: robots are counted into N buckets by w (a monotone map of w, so robots in a bucket
+//! sort before those of the next), moved into their bucket in place (each move puts one robot
+//! into its bucket's range), and each bucket (one or two robots, on average) is finished by
+//! insertion, or by a comparison sort when a crowd of robots shares it.
+//!
+//! The order it leaves is the one total order of [`crate::neighbors::before`] (w, ties by
+//! robot index), which is also what the repair leaves: the steps that follow are the same
+//! whichever sort ran, bit for bit (only where the order begins in storage, the seam, may
+//! differ, and no sum depends on it).
+
+use crate::math::Real;
+use crate::neighbors::{by_w, Sortable};
+use std::sync::atomic::{AtomicU8, Ordering::Relaxed};
+
+/// How large platoons keep their order between steps (the result is the same either way).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Strategy {
+    /// The repair when few robots changed places in a step, the counting sort otherwise.
+    Auto,
+    /// Always the repair first (a comparison sort when it gives up): the order keeping of
+    /// before the counting sort, for tests and benchmarks.
+    Repair,
+    /// Always the counting sort.
+    Counting,
+}
+
+static STRATEGY: AtomicU8 = AtomicU8::new(0);
+
+/// Sets the strategy of every simulation in the process (tests and benchmarks: each strategy
+/// gives the same numbers).
+pub fn set_strategy(s: Strategy) {
+    STRATEGY.store(s as u8, Relaxed);
+}
+
+/// The strategy [`set_strategy`] set (`Auto` by default).
+pub fn strategy() -> Strategy {
+    match STRATEGY.load(Relaxed) {
+        1 => Strategy::Repair,
+        2 => Strategy::Counting,
+        _ => Strategy::Auto,
+    }
+}
+
+/// Buckets of at most this many robots are finished by insertion, larger ones by a
+/// comparison sort.
+const INSERTION_MAX: usize = 24;
+
+/// How w maps to buckets: `(w - lo) * scale`, rounded down, at most the last bucket. Each
+/// operation rounds monotonically, so a robot that sorts before another is never in a later
+/// bucket.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Buckets {
+    lo: Real,
+    scale: Real,
+    /// How many buckets.
+    pub count: usize,
+}
+
+impl Buckets {
+    /// `count` buckets over [lo, hi] (every robot in the first when the span cannot be
+    /// divided: one w for all, or a span too small or too large to scale).
+    pub fn new(lo: Real, hi: Real, count: usize) -> Self {
+        let count = count.max(1);
+        let scale = count as Real / (hi - lo);
+        let scale = if scale.is_finite() && scale > 0.0 { scale } else { 0.0 };
+        Buckets { lo, scale, count }
+    }
+
+    /// The bucket of `w`.
+    #[inline(always)]
+    pub fn of(&self, w: Real) -> usize {
+        (((w - self.lo) * self.scale) as usize).min(self.count - 1)
+    }
+
+    /// Part `v` of `parts`' buckets (contiguous, every bucket in one part).
+    pub fn share(&self, v: usize, parts: usize) -> std::ops::Range<usize> {
+        v * self.count / parts..(v + 1) * self.count / parts
+    }
+}
+
+/// The first step of one part's counting sort: counts the robots (`key(p)` the w at position
+/// p of `n`) whose bucket is in `range`, and leaves in `counts` (one per bucket of `range`)
+/// where each such bucket begins in the sorted order; returns the number of robots in the
+/// buckets before `range` (where the part's first bucket begins) and in `range`.
+pub(crate) fn count(
+    range: std::ops::Range<usize>,
+    n: usize,
+    b: &Buckets,
+    key: impl Fn(usize) -> Real,
+    counts: &mut [u32],
+) -> (usize, usize) {
+    assert_eq!(counts.len(), range.len());
+    counts.fill(0);
+    let mut below = 0usize;
+    for p in 0..n {
+        let k = b.of(key(p));
+        if k < range.start {
+            below += 1;
+        } else if k < range.end {
+            counts[k - range.start] += 1;
+        }
+    }
+    let mut at = below as u32;
+    for c in counts.iter_mut() {
+        (*c, at) = (at, at + *c);
+    }
+    (below, at as usize - below)
+}
+
+/// The second step: hands each robot of the buckets in `range` to `put(from, to)`, its
+/// position now and in the sorted order, reading the robots in their order from `start` (so
+/// that robots keep their order within a bucket: little left for [`finish`] when the order
+/// was nearly right); `counts` as [`count`] left it, then each bucket's end.
+pub(crate) fn place(
+    range: std::ops::Range<usize>,
+    n: usize,
+    start: usize,
+    b: &Buckets,
+    key: impl Fn(usize) -> Real,
+    counts: &mut [u32],
+    mut put: impl FnMut(usize, usize),
+) {
+    for l in 0..n {
+        let p = if l + start >= n { l + start - n } else { l + start };
+        let k = b.of(key(p));
+        if range.contains(&k) {
+            let c = &mut counts[k - range.start];
+            put(p, *c as usize);
+            *c += 1;
+        }
+    }
+}
+
+/// The last step: `each(a, e)` for every bucket of more than one robot, positions `a..e`
+/// (`counts` the ends [`place`] left, `below` the first bucket's start).
+pub(crate) fn buckets_of(below: usize, counts: &[u32], mut each: impl FnMut(usize, usize)) {
+    let mut a = below;
+    for &e in counts {
+        let e = e as usize;
+        if e - a > 1 {
+            each(a, e);
+        }
+        a = e;
+    }
+}
+
+/// The scratch of an in-place [`sort`] kept between calls (two 32-bit words per robot).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Scratch {
+    /// Bucket starts, then ends.
+    counts: Vec<u32>,
+    /// The destination of the robot at each position, then spent.
+    dst: Vec<u32>,
+}
+
+/// Sorts the `n` robots of `seq` by [`crate::neighbors::before`] in place; afterwards
+/// position 0 holds the smallest (the seam at 0 on a closed path). Every w must be finite;
+/// `start` is where the current order begins.
+pub(crate) fn sort<S: Sortable>(seq: &mut S, n: usize, start: usize, scratch: &mut Scratch) {
+    if n < 2 {
+        return;
+    }
+    assert!(n <= u32::MAX as usize, "robot indices are 32-bit");
+    let (mut lo, mut hi) = (Real::INFINITY, Real::NEG_INFINITY);
+    for p in 0..n {
+        let w = seq.key(p);
+        lo = lo.min(w);
+        hi = hi.max(w);
+    }
+    let b = Buckets::new(lo, hi, n);
+    let Scratch { counts, dst } = scratch;
+    counts.resize(b.count, 0);
+    dst.resize(n, 0);
+    let (below, _) = count(0..b.count, n, &b, |p| seq.key(p), counts);
+    place(0..b.count, n, start, &b, |p| seq.key(p), counts, |p, d| dst[p] = d as u32);
+    // Follows each cycle of the permutation: every swap puts the robot at p where it goes.
+    for p in 0..n {
+        loop {
+            let q = dst[p] as usize;
+            if q == p {
+                break;
+            }
+            seq.swap(p, q);
+            dst.swap(p, q);
+        }
+    }
+    buckets_of(below, counts, |a, e| finish(seq, a, e));
+}
+
+/// Sorts positions `a..e` of `seq`: by insertion when few, else by a comparison sort of the
+/// positions then applied by swaps.
+pub(crate) fn finish<S: Sortable>(seq: &mut S, a: usize, e: usize) {
+    if e - a <= INSERTION_MAX {
+        for j in a + 1..e {
+            let mut k = j;
+            while k > a && seq.before(k, k - 1) {
+                seq.swap(k, k - 1);
+                k -= 1;
+            }
+        }
+        return;
+    }
+    // from[t]: the position whose robot goes to a + t.
+    let mut from: Vec<usize> = (a..e).collect();
+    from.sort_unstable_by(|&p, &q| by_w(seq.key(p), seq.key(q), seq.id(p), seq.id(q)));
+    // Applied by swaps: pos[o] is where the robot first at a + o is now, orig[t] which one
+    // is at a + t now.
+    let len = e - a;
+    let mut pos: Vec<usize> = (0..len).collect();
+    let mut orig: Vec<usize> = (0..len).collect();
+    for t in 0..len {
+        let o = from[t] - a;
+        let cur = pos[o];
+        if cur != t {
+            seq.swap(a + t, a + cur);
+            let d = orig[t];
+            (pos[d], orig[cur]) = (cur, d);
+            (pos[o], orig[t]) = (t, o);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::neighbors::{before, Idx};
+
+    struct Pairs {
+        w: Vec<Real>,
+        id: Vec<Idx>,
+    }
+
+    impl Sortable for Pairs {
+        fn before(&self, p: usize, q: usize) -> bool {
+            before(self.w[p], self.w[q], self.id[p], self.id[q])
+        }
+        fn swap(&mut self, p: usize, q: usize) {
+            self.w.swap(p, q);
+            self.id.swap(p, q);
+        }
+        fn key(&self, p: usize) -> Real {
+            self.w[p]
+        }
+        fn id(&self, p: usize) -> Idx {
+            self.id[p]
+        }
+    }
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// The brute-force truth: a comparison sort of (w, index) pairs.
+    fn truth(w: &[Real]) -> Vec<Idx> {
+        let mut o: Vec<Idx> = (0..w.len() as Idx).collect();
+        o.sort_by(|&a, &b| by_w(w[a as usize], w[b as usize], a, b));
+        o
+    }
+
+    #[test]
+    fn sorts_every_kind_of_platoon_like_a_comparison_sort() {
+        let mut seed = 11u64;
+        let mut scratch = Scratch::default();
+        for n in [0usize, 1, 2, 3, 7, 64, 1000, 4099] {
+            for case in 0..6 {
+                let mut w: Vec<Real> = (0..n)
+                    .map(|i| match case {
+                        0 => lcg(&mut seed) * 6.0 - 3.0,      // random
+                        1 => (lcg(&mut seed) * 8.0).floor(),  // crowds of ties
+                        2 => 1.0,                             // all one w
+                        3 => 1e-3 * lcg(&mut seed),           // crowded
+                        4 => i as f64 + 0.9 * lcg(&mut seed), // nearly sorted
+                        _ => {
+                            if i % 7 == 0 {
+                                1e300
+                            } else {
+                                -1e-300 * i as f64
+                            }
+                        } // huge span
+                    })
+                    .collect();
+                if n > 3 {
+                    (w[1], w[2]) = (-0.0, 0.0);
+                }
+                let expect = truth(&w);
+                // Stored in a scrambled order with the start anywhere.
+                let mut id: Vec<Idx> = (0..n as Idx).collect();
+                for p in (1..n).rev() {
+                    id.swap(p, (lcg(&mut seed) * (p + 1) as f64) as usize);
+                }
+                let mut seq = Pairs { w: id.iter().map(|&i| w[i as usize]).collect(), id };
+                let start = if n > 0 { (lcg(&mut seed) * n as f64) as usize } else { 0 };
+                sort(&mut seq, n, start, &mut scratch);
+                assert_eq!(seq.id, expect, "n {n} case {case}");
+                for (p, &i) in seq.id.iter().enumerate() {
+                    assert_eq!(seq.w[p].to_bits(), w[i as usize].to_bits());
+                }
+            }
+        }
+    }
+}
