@@ -135,20 +135,23 @@ pub fn physical_memory() -> Option<u64> {
     })
 }
 
-/// The soft `RLIMIT_AS`, if one is set.
+/// The soft `RLIMIT_AS`, if one is set (read on 64-bit Linux, where `rlim_t` is 64 bits).
 fn address_space_limit() -> Option<u64> {
-    #[cfg(target_os = "linux")]
+    #[cfg(all(target_os = "linux", target_pointer_width = "64"))]
     {
         extern "C" {
             fn getrlimit(resource: std::ffi::c_int, rlim: *mut [u64; 2]) -> std::ffi::c_int;
         }
         const RLIMIT_AS: std::ffi::c_int = 9;
         let mut lim = [0u64; 2];
-        // SAFETY: getrlimit writes one `struct rlimit` (two 64-bit counts on Linux) into `lim`.
+        // SAFETY: `int getrlimit(int, struct rlimit *)` writes one `struct rlimit`, two
+        // `rlim_t`, through its pointer and keeps nothing. On 64-bit Linux `rlim_t` is a 64-bit
+        // unsigned integer (glibc and musl), so `[u64; 2]` has the struct's size and
+        // alignment, and `&mut lim` is valid, writable and unaliased for the call.
         let ok = unsafe { getrlimit(RLIMIT_AS, &mut lim) } == 0;
         (ok && lim[0] != u64::MAX).then_some(lim[0])
     }
-    #[cfg(not(target_os = "linux"))]
+    #[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
     {
         None
     }

@@ -36,8 +36,13 @@ fn watch_forks() {
                     child: Option<extern "C" fn()>,
                 ) -> std::ffi::c_int;
             }
-            // SAFETY: registers a handler that only touches an atomic; the function pointers
-            // live for the whole program.
+            // SAFETY: the declaration matches POSIX's `int pthread_atfork(void (*)(void),
+            // void (*)(void), void (*)(void))`: `Option<extern "C" fn()>` has the layout of a
+            // nullable C function pointer, and null is allowed for each handler. The child
+            // handler is a plain function, so it lives as long as the program, and it does one
+            // atomic add, which is async-signal-safe, as a handler run in the child of a
+            // multithreaded fork must be. A failure (ENOMEM) installs nothing; that is
+            // reported by the return value, ignored here, and is not unsound.
             unsafe {
                 pthread_atfork(None, None, Some(forked_child));
             }
@@ -76,7 +81,11 @@ fn shared() -> CoreResult<Arc<ThreadPool>> {
     let generation = generation();
     loop {
         let now = SHARED.load(Ordering::Acquire);
-        // SAFETY: slots are leaked once published, never freed.
+        // SAFETY: `now` is null or a pointer that `Box::into_raw` made below and the
+        // exchange published; a published slot is never freed (a replaced one is leaked), so
+        // it stays valid for the rest of the program. This Acquire load pairs with the AcqRel
+        // exchange that published it, so its fields are initialised here, and it is only
+        // read (`&Slot`), never written, after publication.
         if let Some(slot) = unsafe { now.as_ref() } {
             if slot.generation == generation {
                 return Ok(slot.pool.clone());
@@ -86,7 +95,9 @@ fn shared() -> CoreResult<Arc<ThreadPool>> {
         match SHARED.compare_exchange(now, fresh, Ordering::AcqRel, Ordering::Acquire) {
             // The replaced slot (a parent's, before a fork) is leaked on purpose.
             Ok(_) => {}
-            // SAFETY: `fresh` was never published; another thread's slot won.
+            // SAFETY: `fresh` comes from `Box::into_raw` just above and the failed exchange
+            // did not store it, so no other thread has seen it: this is its only owner, and
+            // it is turned back into a box and freed exactly once.
             Err(_) => drop(unsafe { Box::from_raw(fresh) }),
         }
     }

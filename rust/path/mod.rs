@@ -72,7 +72,8 @@ pub fn eval_lanes_wide<const D: usize, P: Path<D>>(
             path.eval_lanes_inline(w)
         }
         if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
+            // SAFETY: `avx2` is safe code whose only precondition is its `#[target_feature]`:
+            // that the CPU has AVX2, which `is_x86_feature_detected!` has just checked.
             return unsafe { avx2(path, w) };
         }
     }
