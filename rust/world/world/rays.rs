@@ -12,8 +12,8 @@ use crate::world::math::{f32_above, f32_down, f32_up, ray_aabb_entry, V2};
 impl World {
     /// First thing hit by the ray from `origin` along `dir` (normalised here) within `max_range`,
     /// ignoring the body of robot `exclude_robot`: the distance and what was hit. A ray starting
-    /// inside a solid hits it at 0; touching counts (see [`Primitive`]); a zero or non-finite
-    /// direction hits nothing.
+    /// inside a solid hits it at 0; touching counts (see [`Primitive`](crate::world::Primitive)); a
+    /// zero or non-finite direction hits nothing.
     pub fn cast_ray(
         &self,
         origin: [f64; 2],

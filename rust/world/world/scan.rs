@@ -113,8 +113,8 @@ impl World {
     }
 
     /// Robot `robot`'s readings by angular sweep over the pieces its beams can reach (see
-    /// [`super::sweep`]): the nearest hit of every beam, exactly. Returns the number of
-    /// beam-piece casts it made.
+    /// [`world::sweep`](crate::world::sweep)): the nearest hit of every beam, exactly. Returns the
+    /// number of beam-piece casts it made.
     fn scan_into(&self, robot: usize, spec: &LaserSpec, out: &mut [f32]) -> usize {
         let [x, y, theta] = self.poses[robot];
         let (s, c) = theta.sin_cos();
