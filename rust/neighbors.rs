@@ -141,7 +141,8 @@ impl Neighborhood {
         by_position.resize(n, 0.0);
         let this = &*self;
         let fill = |l0: usize, out: &mut [Real]| {
-            // w of positions l0 - HALO .. l0 + len + HALO (within 0..n), in sorted order.
+            // w of positions l0 - HALO .. l0 + len + HALO (within 0..n), in sorted order
+            // (robots whose walk goes further are walked).
             let first = l0.saturating_sub(HALO);
             let end = (l0 + out.len() + HALO).min(n);
             let ws: Vec<Real> =
@@ -214,17 +215,16 @@ impl Neighborhood {
         rep: &Repulsion,
     ) {
         use crate::simd::{to_array, WIDTH};
-        let n = w.len();
         let mut j = 0;
         while j < out.len() {
             let l = l0 + j;
-            // Interior blocks only: all HALO neighbours on both sides exist, no seam between.
-            if l < HALO || l + WIDTH + HALO > n || j + WIDTH > out.len() {
+            // Whole blocks only (the copy `ws` has no seam inside: it ends at the logical ends).
+            if j + WIDTH > out.len() {
                 out[j] = self.walk_position(l, w, period, rep);
                 j += 1;
                 continue;
             }
-            let (sum, walk) = sums_lanes(ws, l - first, rep);
+            let (sum, walk) = sums_lanes(ws, l - first, 0, ws.len(), rep);
             let sums = to_array(sum);
             for lane in 0..WIDTH {
                 out[j + lane] = if walk & (1 << lane) != 0 {
@@ -340,47 +340,53 @@ fn walk_with(
     sum
 }
 
-/// The walk's sums of four consecutive positions of a sorted (not circular within [`HALO`]
-/// of them) array of w, `ws[at..at + 4]`, from their neighbours `ws[at - HALO..at + 4 + HALO]`:
-/// the terms of the two nearest robots on each side, masked beyond R, in the walk's order
-/// (behind, then ahead, nearest first), so the same bits. Also a mask (bit per lane) of the
-/// positions the walk must do instead: ones whose third neighbour on a side is still within R
-/// (crowded platoons) and ones with a neighbour at exactly the same w (the push's direction
-/// then goes by index).
+/// The walk's sums of four consecutive positions of a sorted array of w, `ws[at..at + 4]`,
+/// from their neighbours within `ws[lo..hi]` (a stretch sorted without a seam): the terms of
+/// every robot within R on each side, in the walk's order (behind, then ahead, nearest
+/// first), so the same bits; the four lanes go on together while any of them does, each adding
+/// nothing once its own walk has stopped. Also a mask (bit per lane) of the positions the walk
+/// must do instead: ones whose walk would go past `lo` or `hi` (the seam or the ends of the
+/// stretch) and ones with a neighbour at exactly the same w (the push's direction then goes by
+/// index).
 ///
 /// # Safety
-/// The CPU must support AVX2; `HALO <= at` and `at + 4 + HALO <= ws.len()`.
+/// The CPU must support AVX2; `lo <= at` and `at + 4 <= hi <= ws.len()`.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 pub(crate) unsafe fn sums_lanes(
     ws: &[Real],
     at: usize,
+    lo: usize,
+    hi: usize,
     rep: &Repulsion,
 ) -> (std::arch::x86_64::__m256d, i32) {
     use crate::simd::{alpha_lanes, splat, WIDTH};
     use std::arch::x86_64::*;
-    // Neighbours looked at per side: two summed, the third only to see that the walk would
-    // stop before it.
-    const K: usize = HALO;
-    debug_assert!(at >= K && at + WIDTH + K <= ws.len());
+    assert!(lo <= at && at + WIDTH <= hi && hi <= ws.len());
     let (big_r, zero, sign) = (splat(rep.big_r), splat(0.0), splat(-0.0));
     let paper = rep.kind == RepulsionKind::Paper;
-    let wi = _mm256_loadu_pd(ws.as_ptr().add(at));
+    // SAFETY (of every load): at + WIDTH <= hi <= ws.len(), and each load below checks that
+    // its four entries lie within lo..hi.
+    let wi = unsafe { _mm256_loadu_pd(ws.as_ptr().add(at)) };
     let mut sum = zero;
     let mut odd = _mm256_setzero_pd();
     for side in 0..2 {
         // The walk goes on while `!(d > R)` (NaN goes on, as there).
         let mut on = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
-        for k in 1..=K {
-            let wk = _mm256_loadu_pd(ws.as_ptr().add(if side == 0 { at - k } else { at + k }));
+        let mut k = 1;
+        loop {
+            let inside = if side == 0 { at >= lo + k } else { at + WIDTH + k <= hi };
+            if !inside {
+                // Past the stretch: the lanes still walking are left to the walk.
+                odd = _mm256_or_pd(odd, on);
+                break;
+            }
+            let from = if side == 0 { at - k } else { at + k };
+            let wk = unsafe { _mm256_loadu_pd(ws.as_ptr().add(from)) };
             // (w_i - w_k) + 0 behind, (w_k - w_i) + 0 ahead: the walk's `+ off` only turns a
             // -0 into +0, and a zero difference is a tie, left to the walk.
             let gap = if side == 0 { _mm256_sub_pd(wi, wk) } else { _mm256_sub_pd(wk, wi) };
             on = _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_NGT_UQ>(gap, big_r));
-            if k == K {
-                odd = _mm256_or_pd(odd, on);
-                break;
-            }
             if _mm256_movemask_pd(on) == 0 {
                 // Every lane's walk stopped here: nothing more to add on this side.
                 break;
@@ -389,9 +395,18 @@ pub(crate) unsafe fn sums_lanes(
             let d = if side == 0 { gap } else { _mm256_xor_pd(gap, sign) };
             odd = _mm256_or_pd(odd, _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_EQ_OQ>(d, zero)));
             let s = _mm256_andnot_pd(sign, d);
-            let a = if paper { alpha_lanes::<true>(rep, s) } else { alpha_lanes::<false>(rep, s) };
+            // SAFETY: the CPU has AVX2 (the caller's word).
+            let a = unsafe {
+                if paper {
+                    alpha_lanes::<true>(rep, s)
+                } else {
+                    alpha_lanes::<false>(rep, s)
+                }
+            };
             let dir = _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero));
+            // A lane whose walk stopped adds +0, which changes no sum (a sum is never -0).
             sum = _mm256_add_pd(sum, _mm256_and_pd(_mm256_mul_pd(a, dir), on));
+            k += 1;
         }
     }
     (sum, _mm256_movemask_pd(odd))
@@ -639,9 +654,9 @@ pub(crate) fn fix(
 /// still split evenly over a few threads).
 const PAR_SCAN: usize = 2048;
 
-/// Neighbours per side the vectorised sums look at (two summed, the third tells whether the
-/// walk would go on), and so the margin of sorted w each chunk of positions copies.
-pub(crate) const HALO: usize = 3;
+/// The margin of sorted w each chunk of positions copies for the vectorised sums
+/// ([`Neighborhood`]'s): robots with more neighbours than this within R on a side are walked.
+pub(crate) const HALO: usize = 8;
 
 #[cfg(test)]
 mod tests {

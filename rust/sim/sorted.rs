@@ -19,7 +19,7 @@ use crate::bucket;
 use crate::field::{Field, PAR_CHUNK};
 use crate::integrate::euler_update;
 use crate::math::{lanes_of, Real, Vector, LANES};
-use crate::neighbors::{before, descents, fix, sorted_by_w, walk, Idx, Sortable, HALO};
+use crate::neighbors::{before, descents, fix, sorted_by_w, walk, Idx, Sortable};
 use crate::path::Path;
 use crate::sim::point::Slots;
 use rayon::prelude::*;
@@ -842,8 +842,8 @@ fn walk_at<const D: usize>(w: &[Real], id: &[Idx], start: usize, p: usize, field
 }
 
 /// [`step_chunk`] four robots per AVX2 vector: the sums of four positions at once where their
-/// neighbours within [`HALO`] are contiguous in storage (not across the seam or the array's
-/// ends), the walk elsewhere; then the law and the update.
+/// neighbours within R are contiguous in storage (not across the seam or the array's ends,
+/// [`crate::neighbors::sums_lanes`]), the walk elsewhere; then the law and the update.
 ///
 /// # Safety
 /// The CPU must support AVX2; `out` as for [`step_chunk`].
@@ -870,12 +870,11 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: boo
                 break;
             }
             let m = (wn.len() - j0).min(WIDTH);
-            let contiguous = m == WIDTH
-                && p0 >= HALO
-                && p0 + WIDTH + HALO <= n
-                && !(p0 - HALO < start && start < p0 + WIDTH + HALO);
-            let mu = if contiguous {
-                let (sum, walks) = sums_lanes(w, p0, &field.repulsion);
+            // The sorted stretch of storage the four are in (the order runs from `start` to
+            // the end, then from 0 to `start`): their vectorised sums read within it.
+            let stretch = if p0 >= start { (start, n) } else { (0, start) };
+            let mu = if m == WIDTH && p0 + WIDTH <= stretch.1 {
+                let (sum, walks) = sums_lanes(w, p0, stretch.0, stretch.1, &field.repulsion);
                 if walks == 0 {
                     sum
                 } else {
