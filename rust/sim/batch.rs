@@ -163,6 +163,10 @@ impl Batch {
         finish: bool,
         outs: [Option<Out<'a>>; 5],
     ) -> CoreResult<()> {
+        #[cfg(target_arch = "x86_64")]
+        if outs.iter().all(Option::is_none) && super::batch_lanes::available() {
+            return self.advance_lanes(steps, record_every, row, finish);
+        }
         let b = self.sims.len();
         let mut split: Vec<[Option<Out<'a>>; 5]> = (0..b).map(|_| Default::default()).collect();
         for (a, out) in outs.into_iter().enumerate() {
@@ -197,6 +201,53 @@ impl Batch {
                 .collect()
         };
         let results = self.pool.install(run)?;
+        Self::first_error(results)
+    }
+
+    /// [`Batch::advance`] recording no arrays (summaries or nothing): small platoons four
+    /// rollouts at a time, one per vector lane (`batch_lanes`), the same numbers; others, and
+    /// lane sets that cannot step together, one rollout at a time.
+    #[cfg(target_arch = "x86_64")]
+    fn advance_lanes(&mut self, steps: u64, record_every: u64, row: usize, finish: bool) -> CoreResult<()> {
+        use super::batch_lanes::{self, WIDTH};
+        let groups = self.sims.len().div_ceil(WIDTH);
+        let recs: Vec<Option<&mut [SummaryRecorder]>> = match &mut self.summaries {
+            Some(v) => v.chunks_mut(WIDTH).map(Some).collect(),
+            None => (0..groups).map(|_| None).collect(),
+        };
+        let work = |(sims, mut recs): (&mut [AnyPointSim], Option<&mut [SummaryRecorder]>)| {
+            let mut results = batch_lanes::advance(sims, recs.as_deref_mut(), steps, record_every)
+                .unwrap_or_else(|| {
+                    let mut recs = recs.as_deref_mut().map(|r| r.iter_mut());
+                    sims.iter_mut()
+                        .map(|sim| {
+                            let summary = recs.as_mut().and_then(|r| r.next());
+                            sim.advance(steps, record_every, &mut RowSink { row, summary, ..Default::default() })
+                        })
+                        .collect()
+                });
+            if finish {
+                let mut recs = recs.map(|r| r.iter_mut());
+                for (sim, result) in sims.iter_mut().zip(&mut results) {
+                    let summary = recs.as_mut().and_then(|r| r.next());
+                    if result.is_ok() {
+                        sim.snapshot(&mut RowSink { row, summary, ..Default::default() });
+                    }
+                }
+            }
+            results
+        };
+        let run = || -> Vec<CoreResult<()>> {
+            let nested: Vec<Vec<CoreResult<()>>> =
+                self.sims.par_chunks_mut(WIDTH).zip(recs.into_par_iter()).map(work).collect();
+            nested.into_iter().flatten().collect()
+        };
+        let results = self.pool.install(run)?;
+        Self::first_error(results)
+    }
+
+    /// The first rollout's error among `results`, naming the rollout.
+    fn first_error(results: Vec<CoreResult<()>>) -> CoreResult<()> {
         for (k, r) in results.into_iter().enumerate() {
             if let Err(CoreError::NonFinite { step, robot, hint }) = r {
                 return Err(CoreError::NonFinite { step, robot, hint: format!("rollout {k}: {hint}") });

@@ -1,6 +1,7 @@
 //! Simulations: point robots (single integrators) under the DGVF law.
 
 pub mod batch;
+mod batch_lanes;
 mod lanes;
 pub mod point;
 pub mod robots;

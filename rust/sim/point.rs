@@ -888,6 +888,24 @@ where
         }
     }
 
+    /// What the batch lanes (`batch_lanes`) step: the field, the state and the step count (as
+    /// mutable: the lanes write them back), the step length and whether the run is Euler's.
+    pub(crate) fn lane_parts(&mut self) -> (&Field<D>, &mut State<D>, &mut u64, Real, bool) {
+        self.vel_valid = false;
+        let euler = self.integrator == Integrator::Euler && !self.parallel;
+        (&self.field, &mut self.state, &mut self.step, self.dt, euler)
+    }
+
+    /// [`PointSim::advance`]'s end for steps taken elsewhere (the batch lanes): the error for a
+    /// state that went non-finite, or the divergence check.
+    pub(crate) fn lanes_done(&self, finite: bool) -> CoreResult<()> {
+        if finite {
+            self.check_scale()
+        } else {
+            Err(self.non_finite())
+        }
+    }
+
     /// Records the current state as one row.
     pub fn snapshot<R: Recorder>(&mut self, frames: &mut R) {
         self.ensure_velocities();

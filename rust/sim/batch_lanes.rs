@@ -1,0 +1,826 @@
+//! Batches of small platoons stepped four rollouts at a time: one rollout per AVX2 lane, each
+//! robot's coordinate an `__m256d` over the four rollouts (the lane loop of `sim::lanes` puts
+//! the robots of one rollout in the lanes instead).
+//!
+//! A rollout of 3 robots is a chain of dependent steps; four rollouts side by side are four
+//! independent chains in one, so a step of four costs about what a step of one does. Every
+//! number is computed with the same IEEE operations in the same order as the per-rollout loops
+//! ([`crate::field::Field::terms`], [`crate::neighbors::pair_sums`],
+//! [`crate::integrate::euler_update`]; no fused multiply-adds), the gains and radii a vector of
+//! the four rollouts' own, so results are bit-identical to running each rollout by itself. The
+//! running summaries ([`SummaryRecorder`]) are updated in lanes too, with the same figures
+//! (tested against the scalar recorder in `tests` below and in Python).
+
+#![cfg(target_arch = "x86_64")]
+
+use super::point::{AnyPointSim, PointSim};
+use super::summary::SummaryRecorder;
+use crate::error::CoreResult;
+use crate::math::{Real, Vector, LANES};
+use crate::path::{Builtin, Dispatch, Path, PathVisitor};
+use crate::repulsion::RepulsionKind;
+use crate::simd::{from_array, splat, to_array, wrap_lanes};
+use std::arch::x86_64::*;
+use std::sync::Arc;
+
+/// Rollouts per lane set.
+pub(crate) const WIDTH: usize = crate::simd::WIDTH;
+/// Most robots per rollout the lanes take.
+pub(crate) const MAX_ROBOTS: usize = 4;
+
+pub(crate) use crate::simd::available;
+
+/// The per-rollout gains and radii, one lane each.
+struct Params<const D: usize> {
+    k: [__m256d; D],
+    speed: __m256d,
+    /// C Kw, as `Field::terms` forms it.
+    ckw: __m256d,
+    /// Kw D.
+    kwd: __m256d,
+    r: __m256d,
+    r_top: __m256d,
+    big_r: __m256d,
+    alpha_max: __m256d,
+    paper: bool,
+}
+
+/// The running summaries of the lane set (see [`SummaryRecorder`]): one lane per rollout.
+struct Summaries<const N: usize> {
+    first_tail: usize,
+    row: usize,
+    period: Option<Real>,
+    tol_path: __m256d,
+    tol_gap: __m256d,
+    d_opt: __m256d,
+    t_tail: Real,
+    t_last: Real,
+    last_err: __m256d,
+    tail_err: __m256d,
+    /// The candidate time, NaN for none.
+    candidate: __m256d,
+    gap_min: __m256d,
+    gap_max: __m256d,
+    gap_err: __m256d,
+    /// The tail's first order, as [`order_code`] writes it.
+    reference: [u32; WIDTH],
+    settled: [bool; WIDTH],
+    rel_prev: [__m256d; N],
+    rel_sum: [__m256d; N],
+}
+
+/// Lane `l` of `v`.
+#[inline(always)]
+fn lane(v: __m256d, l: usize) -> Real {
+    to_array(v)[l]
+}
+
+/// Robots' ranks (0..n) as a number: 3 bits each, robot 0 lowest; on a closed path relative to
+/// robot 0's rank (who follows whom, whatever the rotation).
+fn order_code(rank: &[i64], closed: bool) -> u32 {
+    let n = rank.len() as i64;
+    rank.iter().enumerate().fold(0, |code, (i, &r)| {
+        let r = if closed { (r - rank[0]).rem_euclid(n) } else { r };
+        code | ((r as u32) << (3 * i))
+    })
+}
+
+/// The ranks of [`order_code`]'s number.
+fn code_ranks(code: u32, n: usize) -> Vec<usize> {
+    (0..n).map(|i| ((code >> (3 * i)) & 7) as usize).collect()
+}
+
+/// [`SummaryRecorder`]'s `reference` (who follows whom on a closed path, the order on an open
+/// one) from ranks, and back.
+fn reference_of(rank: &[usize], closed: bool) -> Vec<usize> {
+    let n = rank.len();
+    let mut order = vec![0; n];
+    for (i, &r) in rank.iter().enumerate() {
+        order[r] = i;
+    }
+    if !closed {
+        return order;
+    }
+    let mut follow = vec![0; n];
+    for k in 0..n {
+        follow[order[k]] = order[(k + 1) % n];
+    }
+    follow
+}
+
+fn ranks_of(reference: &[usize], closed: bool) -> Vec<i64> {
+    let n = reference.len();
+    let mut rank = vec![0i64; n];
+    if closed {
+        let mut cur = 0;
+        for r in 1..n {
+            cur = reference[cur];
+            rank[cur] = r as i64;
+        }
+    } else {
+        for (k, &i) in reference.iter().enumerate() {
+            rank[i] = k as i64;
+        }
+    }
+    rank
+}
+
+impl<const N: usize> Summaries<N> {
+    /// The lane set's summaries from the rollouts' recorders (`recs[l]` for lane l; the padding
+    /// lanes repeat the last).
+    fn load(recs: &[&SummaryRecorder]) -> Self {
+        let get = |f: &dyn Fn(&SummaryRecorder) -> Real| -> __m256d {
+            from_array(std::array::from_fn(|l| f(recs[l.min(recs.len() - 1)])))
+        };
+        let r0 = recs[0];
+        let period = r0.spec.period;
+        let started = r0.row > r0.first_tail;
+        let per_robot = |f: &dyn Fn(&SummaryRecorder, usize) -> Real| -> [__m256d; N] {
+            std::array::from_fn(|i| get(&|r| if started { f(r, i) } else { 0.0 }))
+        };
+        Summaries {
+            first_tail: r0.first_tail,
+            row: r0.row,
+            period,
+            tol_path: get(&|r| r.spec.tol_path),
+            tol_gap: get(&|r| r.spec.tol_gap),
+            d_opt: get(&|r| r.spec.d_opt),
+            t_tail: r0.t_tail,
+            t_last: r0.t_last,
+            last_err: get(&|r| r.last_err),
+            tail_err: get(&|r| r.tail_err),
+            candidate: get(&|r| r.candidate.unwrap_or(Real::NAN)),
+            gap_min: get(&|r| r.gap_min),
+            gap_max: get(&|r| r.gap_max),
+            gap_err: get(&|r| r.gap_err),
+            reference: std::array::from_fn(|l| {
+                let r = recs[l.min(recs.len() - 1)];
+                if started {
+                    order_code(&ranks_of(&r.reference, period.is_some()), period.is_some())
+                } else {
+                    0
+                }
+            }),
+            settled: std::array::from_fn(|l| recs[l.min(recs.len() - 1)].settled),
+            rel_prev: per_robot(&|r, i| r.rel_prev[i]),
+            rel_sum: per_robot(&|r, i| r.rel_sum[i]),
+        }
+    }
+
+    /// Hands lane l's figures back to `recs[l]`.
+    fn store(&self, recs: &mut [&mut SummaryRecorder]) {
+        let closed = self.period.is_some();
+        for (l, r) in recs.iter_mut().enumerate() {
+            r.row = self.row;
+            r.t_tail = self.t_tail;
+            r.t_last = self.t_last;
+            r.last_err = lane(self.last_err, l);
+            r.tail_err = lane(self.tail_err, l);
+            let c = lane(self.candidate, l);
+            r.candidate = if c.is_nan() { None } else { Some(c) };
+            r.gap_min = lane(self.gap_min, l);
+            r.gap_max = lane(self.gap_max, l);
+            r.gap_err = lane(self.gap_err, l);
+            r.settled = self.settled[l];
+            if self.row > self.first_tail {
+                r.reference = reference_of(&code_ranks(self.reference[l], N), closed);
+                r.rel_prev = self.rel_prev.iter().map(|&v| lane(v, l)).collect();
+                r.rel_sum = self.rel_sum.iter().map(|&v| lane(v, l)).collect();
+            }
+        }
+    }
+
+    /// `SummaryRecorder::record` for the four rollouts' rows.
+    /// # Safety
+    /// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+    #[inline(always)]
+    unsafe fn record<const D: usize>(
+        &mut self,
+        t: Real,
+        w: &[__m256d; N],
+        w_star: __m256d,
+        phi: &[[__m256d; D]; N],
+    ) {
+        // max over robots of |phi| (nalgebra's norm: the squares summed from the first).
+        let mut err = splat(0.0);
+        for p in phi {
+            let mut sq = _mm256_mul_pd(p[0], p[0]);
+            for c in &p[1..] {
+                sq = _mm256_add_pd(sq, _mm256_mul_pd(*c, *c));
+            }
+            // f64::max(acc, e): the accumulator where e is NaN, as maxpd's second operand.
+            err = _mm256_max_pd(_mm256_sqrt_pd(sq), err);
+        }
+        // Ranks by w (total order, ties by index): rank_i = #{k < i: w_k <= w_i} + #{k > i: w_k < w_i}.
+        let keys: [__m256i; N] = std::array::from_fn(|i| {
+            let b = _mm256_castpd_si256(w[i]);
+            let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), b);
+            _mm256_xor_si256(b, _mm256_and_si256(neg, _mm256_set1_epi64x(i64::MAX)))
+        });
+        let rank: [__m256i; N] = std::array::from_fn(|i| {
+            let mut r = _mm256_set1_epi64x(i as i64);
+            for k in 0..N {
+                if k < i {
+                    r = _mm256_add_epi64(r, _mm256_cmpgt_epi64(keys[k], keys[i]));
+                } else if k > i {
+                    r = _mm256_sub_epi64(r, _mm256_cmpgt_epi64(keys[i], keys[k]));
+                }
+            }
+            r
+        });
+        // The gaps between neighbours in w order (and across the seam on a closed path, then
+        // the first largest dropped), their error from d_opt, smallest and largest.
+        let (mut gap_err, mut gap_min, mut gap_max) = (splat(0.0), splat(Real::NAN), splat(Real::NAN));
+        if N >= 2 {
+            let sorted: [__m256d; N] = std::array::from_fn(|j| {
+                let mut s = splat(0.0);
+                for i in 0..N {
+                    let at = _mm256_castsi256_pd(_mm256_cmpeq_epi64(rank[i], _mm256_set1_epi64x(j as i64)));
+                    s = _mm256_blendv_pd(s, w[i], at);
+                }
+                s
+            });
+            let mut gaps = [splat(0.0); MAX_ROBOTS];
+            for j in 1..N {
+                gaps[j - 1] = _mm256_sub_pd(sorted[j], sorted[j - 1]);
+            }
+            let mut count = N - 1;
+            let mut dropped = [splat(0.0); MAX_ROBOTS];
+            if let Some(p) = self.period {
+                gaps[count] = _mm256_sub_pd(_mm256_add_pd(sorted[0], splat(p)), sorted[N - 1]);
+                count += 1;
+                // np.argmax: the first largest.
+                for k in 0..count {
+                    let mut first = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+                    for j in 0..count {
+                        let beats = if j < k {
+                            _mm256_cmp_pd::<_CMP_GT_OQ>(gaps[k], gaps[j])
+                        } else if j > k {
+                            _mm256_cmp_pd::<_CMP_GE_OQ>(gaps[k], gaps[j])
+                        } else {
+                            continue;
+                        };
+                        first = _mm256_and_pd(first, beats);
+                    }
+                    dropped[k] = first;
+                }
+            }
+            gap_err = splat(0.0);
+            (gap_min, gap_max) = (splat(Real::INFINITY), splat(Real::NEG_INFINITY));
+            for k in 0..count {
+                let g = gaps[k];
+                let e = _mm256_andnot_pd(splat(-0.0), _mm256_sub_pd(g, self.d_opt));
+                gap_err = _mm256_max_pd(_mm256_blendv_pd(e, splat(0.0), dropped[k]), gap_err);
+                gap_min = _mm256_min_pd(_mm256_blendv_pd(g, splat(Real::INFINITY), dropped[k]), gap_min);
+                gap_max = _mm256_max_pd(_mm256_blendv_pd(g, splat(Real::NEG_INFINITY), dropped[k]), gap_max);
+            }
+        }
+        let within = _mm256_and_pd(
+            _mm256_cmp_pd::<_CMP_LT_OQ>(err, self.tol_path),
+            _mm256_cmp_pd::<_CMP_LT_OQ>(gap_err, self.tol_gap),
+        );
+        let none = _mm256_cmp_pd::<_CMP_UNORD_Q>(self.candidate, self.candidate);
+        self.candidate =
+            _mm256_blendv_pd(splat(Real::NAN), _mm256_blendv_pd(self.candidate, splat(t), none), within);
+        (self.last_err, self.gap_err, self.gap_min, self.gap_max) = (err, gap_err, gap_min, gap_max);
+        if self.row >= self.first_tail {
+            let first = self.row == self.first_tail;
+            self.tail_err = if first { err } else { _mm256_max_pd(err, self.tail_err) };
+            let ranks: [[i64; WIDTH]; N] = rank.map(|r| std::mem::transmute::<__m256i, [i64; WIDTH]>(r));
+            let closed = self.period.is_some();
+            for l in 0..WIDTH {
+                let code = order_code(&std::array::from_fn::<i64, N, _>(|i| ranks[i][l]), closed);
+                if first {
+                    self.reference[l] = code;
+                } else {
+                    self.settled[l] &= code == self.reference[l];
+                }
+            }
+            for i in 0..N {
+                let rel = _mm256_sub_pd(w[i], w_star);
+                if first {
+                    self.rel_sum[i] = splat(0.0);
+                } else {
+                    let d = wrap_lanes(_mm256_sub_pd(rel, self.rel_prev[i]), self.period);
+                    self.rel_sum[i] = _mm256_add_pd(self.rel_sum[i], d);
+                }
+                self.rel_prev[i] = rel;
+            }
+            if first {
+                self.t_tail = t;
+            }
+        }
+        self.t_last = t;
+        self.row += 1;
+    }
+}
+
+/// alpha(s) with each lane's radii: `Repulsion::alpha_bounded` or `alpha_paper`, the same
+/// operations as `simd::alpha_lanes`.
+#[inline(always)]
+unsafe fn alpha<const D: usize>(p: &Params<D>, s: __m256d) -> __m256d {
+    let (r, rt, big_r) = (p.r, p.r_top, p.big_r);
+    let (middle, near) = if p.paper {
+        let one = splat(1.0);
+        let m = _mm256_sub_pd(
+            _mm256_div_pd(one, _mm256_sub_pd(s, r)),
+            _mm256_div_pd(one, _mm256_sub_pd(big_r, r)),
+        );
+        (_mm256_min_pd(m, p.alpha_max), p.alpha_max)
+    } else {
+        let m = _mm256_mul_pd(
+            _mm256_div_pd(
+                _mm256_sub_pd(big_r, s),
+                _mm256_mul_pd(_mm256_sub_pd(s, rt), _mm256_sub_pd(big_r, r)),
+            ),
+            _mm256_sub_pd(r, rt),
+        );
+        (m, splat(1.0))
+    };
+    let a = _mm256_blendv_pd(middle, near, _mm256_cmp_pd::<_CMP_LE_OQ>(s, r));
+    _mm256_blendv_pd(a, splat(0.0), _mm256_cmp_pd::<_CMP_GT_OQ>(s, big_r))
+}
+
+/// What one lane set leaves per rollout: the step a lane went non-finite at, with its state
+/// then (positions, w, w*), or `None` while finite.
+type Failure<const D: usize> = Option<(u64, Vec<Vector<D>>, Vec<Real>, Real)>;
+
+/// `steps` Euler steps of four rollouts of `N` robots: `x[i][d]`, `w[i]`, `w_star` by lane,
+/// recording every state whose step index is a multiple of `every` into `sums`. Lanes not in
+/// `live` are ignored (padding); a live lane that goes non-finite is noted in `failed`.
+/// # Safety
+/// The CPU must support AVX2 ([`available`]).
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
+    path: &P,
+    p: &Params<D>,
+    x: &mut [[__m256d; D]; N],
+    w: &mut [__m256d; N],
+    w_star: &mut __m256d,
+    dt: Real,
+    mut step: u64,
+    steps: u64,
+    every: u64,
+    mut sums: Option<&mut Summaries<N>>,
+    live: &mut [bool; WIDTH],
+    failed: &mut [Failure<D>; WIDTH],
+) {
+    let period = path.period();
+    let dtv = splat(dt);
+    let mut phase = step % every;
+    let (mut xs, mut ws, mut wss) = (*x, *w, *w_star);
+    for _ in 0..steps {
+        // mu_i: the pushes of the pairs (i, k), i < k, received in ascending partner order.
+        let mut mu = [splat(0.0); N];
+        if N >= 2 {
+            let mut terms = [[splat(0.0); MAX_ROBOTS]; MAX_ROBOTS];
+            for i in 0..N {
+                for k in i + 1..N {
+                    let d = wrap_lanes(_mm256_sub_pd(ws[i], ws[k]), period);
+                    let a = alpha(p, _mm256_andnot_pd(splat(-0.0), d));
+                    let dir = _mm256_blendv_pd(
+                        splat(-1.0),
+                        splat(1.0),
+                        _mm256_cmp_pd::<_CMP_GT_OQ>(d, splat(0.0)),
+                    );
+                    let push = _mm256_mul_pd(a, dir);
+                    terms[i][k] = push;
+                    terms[k][i] = _mm256_xor_pd(push, splat(-0.0));
+                }
+            }
+            for i in 0..N {
+                let mut sum: Option<__m256d> = None;
+                for (k, &t) in terms[i][..N].iter().enumerate() {
+                    if k != i {
+                        sum = Some(sum.map_or(t, |s| _mm256_add_pd(s, t)));
+                    }
+                }
+                // + 0: the +0 that `pair_sums` leaves where it skips zero terms (as in `lanes`).
+                mu[i] = _mm256_add_pd(sum.unwrap_or(splat(0.0)), splat(0.0));
+            }
+        }
+        // The path at every robot of every lane, eight values per evaluation.
+        let mut f = [[splat(0.0); D]; N];
+        let mut df = [[splat(0.0); D]; N];
+        for base in (0..N).step_by(2) {
+            let mut wl = [0.0; LANES];
+            for j in 0..2.min(N - base) {
+                wl[j * WIDTH..(j + 1) * WIDTH].copy_from_slice(&to_array(ws[base + j]));
+            }
+            let (fv, dfv) = path.eval_lanes_inline(&wl);
+            for j in 0..2.min(N - base) {
+                for d in 0..D {
+                    f[base + j][d] = from_array(std::array::from_fn(|l| fv[j * WIDTH + l][d]));
+                    df[base + j][d] = from_array(std::array::from_fn(|l| dfv[j * WIDTH + l][d]));
+                }
+            }
+        }
+        // Field::terms, lane by lane with each lane's gains.
+        let mut ux = [[splat(0.0); D]; N];
+        let mut uw = [splat(0.0); N];
+        let mut phi = [[splat(0.0); D]; N];
+        for i in 0..N {
+            let to_target = wrap_lanes(_mm256_sub_pd(ws[i], wss), period);
+            let mut dot = splat(0.0);
+            for d in 0..D {
+                phi[i][d] = _mm256_sub_pd(xs[i][d], f[i][d]);
+                let kphi = _mm256_mul_pd(p.k[d], phi[i][d]);
+                ux[i][d] = _mm256_sub_pd(_mm256_mul_pd(df[i][d], p.speed), kphi);
+                let prod = _mm256_mul_pd(kphi, df[i][d]);
+                dot = if d == 0 { prod } else { _mm256_add_pd(dot, prod) };
+            }
+            let rep = _mm256_mul_pd(p.kwd, mu[i]);
+            uw[i] = _mm256_add_pd(
+                _mm256_add_pd(_mm256_sub_pd(p.speed, _mm256_mul_pd(p.ckw, to_target)), rep),
+                dot,
+            );
+        }
+        if phase == 0 {
+            if let Some(s) = sums.as_deref_mut() {
+                s.record(step as Real * dt, &ws, wss, &phi);
+            }
+        }
+        phase += 1;
+        if phase == every {
+            phase = 0;
+        }
+        // euler_update: (x + u_x dt, wrap(w + wrap(dt u_w))); v - v is NaN for non-finite v.
+        let mut probe = splat(0.0);
+        for i in 0..N {
+            let dw = wrap_lanes(_mm256_mul_pd(dtv, uw[i]), period);
+            ws[i] = wrap_lanes(_mm256_add_pd(ws[i], dw), period);
+            probe = _mm256_add_pd(probe, _mm256_sub_pd(ws[i], ws[i]));
+            for d in 0..D {
+                let xd = _mm256_add_pd(xs[i][d], _mm256_mul_pd(ux[i][d], dtv));
+                probe = _mm256_add_pd(probe, _mm256_sub_pd(xd, xd));
+                xs[i][d] = xd;
+            }
+        }
+        // SharedTarget::advanced.
+        wss = wrap_lanes(_mm256_add_pd(wss, _mm256_mul_pd(dtv, p.speed)), period);
+        step += 1;
+        let bad = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NEQ_UQ>(probe, splat(0.0)));
+        if bad != 0 {
+            for l in 0..WIDTH {
+                if live[l] && bad & (1 << l) != 0 {
+                    live[l] = false;
+                    failed[l] = Some((
+                        step,
+                        (0..N).map(|i| Vector::<D>::from_fn(|d, _| lane(xs[i][d], l))).collect(),
+                        (0..N).map(|i| lane(ws[i], l)).collect(),
+                        lane(wss, l),
+                    ));
+                }
+            }
+            if !live.iter().any(|&v| v) {
+                break;
+            }
+        }
+    }
+    (*x, *w, *w_star) = (xs, ws, wss);
+}
+
+/// Whether `sims` (1 to [`WIDTH`] rollouts) can step together in lanes: Euler runs of the same
+/// path object, robots (at most [`MAX_ROBOTS`]), repulsion form, dt and step count.
+fn fits<const D: usize>(sims: &mut [&mut PointSim<D>]) -> bool
+where
+    Builtin: Dispatch<D>,
+{
+    let Some((first, rest)) = sims.split_first_mut() else { return false };
+    let (field, state, step, dt, euler) = first.lane_parts();
+    let (path, kind, n, step, dt) = (field.path.clone(), field.repulsion.kind, state.w.len(), *step, dt);
+    if !euler || n > MAX_ROBOTS {
+        return false;
+    }
+    rest.iter_mut().all(|s| {
+        let (f, st, s_step, s_dt, s_euler) = s.lane_parts();
+        s_euler
+            && Arc::ptr_eq(&f.path, &path)
+            && f.repulsion.kind == kind
+            && st.w.len() == n
+            && *s_step == step
+            && s_dt.to_bits() == dt.to_bits()
+    })
+}
+
+/// Advances the rollouts of `sims` (1 to [`WIDTH`], one lane set) `steps` steps, recording
+/// every `every`-th state into `recs` (one per rollout) when given: `None` when they cannot
+/// step together ([`fits`]), else each rollout's result as [`PointSim::advance`] gives it.
+pub(crate) fn advance(
+    sims: &mut [AnyPointSim],
+    recs: Option<&mut [SummaryRecorder]>,
+    steps: u64,
+    every: u64,
+) -> Option<Vec<CoreResult<()>>> {
+    if !available() || sims.is_empty() || sims.len() > WIDTH {
+        return None;
+    }
+    if let Some(r) = &recs {
+        let r0 = &r[0];
+        let same = r.iter().all(|q| {
+            q.first_tail == r0.first_tail && q.row == r0.row && q.spec.period.map(f64::to_bits) == r0.spec.period.map(f64::to_bits)
+        });
+        if !same {
+            return None;
+        }
+    }
+    match &sims[0] {
+        AnyPointSim::D2(_) => {
+            let mut g: Vec<&mut PointSim<2>> = Vec::with_capacity(WIDTH);
+            for s in sims.iter_mut() {
+                let AnyPointSim::D2(s) = s else { return None };
+                g.push(s);
+            }
+            advance_dim(&mut g, recs, steps, every)
+        }
+        AnyPointSim::D3(_) => {
+            let mut g: Vec<&mut PointSim<3>> = Vec::with_capacity(WIDTH);
+            for s in sims.iter_mut() {
+                let AnyPointSim::D3(s) = s else { return None };
+                g.push(s);
+            }
+            advance_dim(&mut g, recs, steps, every)
+        }
+    }
+}
+
+fn advance_dim<const D: usize>(
+    sims: &mut [&mut PointSim<D>],
+    recs: Option<&mut [SummaryRecorder]>,
+    steps: u64,
+    every: u64,
+) -> Option<Vec<CoreResult<()>>>
+where
+    Builtin: Dispatch<D>,
+{
+    if !fits(sims) {
+        return None;
+    }
+    let n = sims[0].state().w.len();
+    Some(match n {
+        1 => advance_n::<1, D>(sims, recs, steps, every),
+        2 => advance_n::<2, D>(sims, recs, steps, every),
+        3 => advance_n::<3, D>(sims, recs, steps, every),
+        _ => advance_n::<4, D>(sims, recs, steps, every),
+    })
+}
+
+fn advance_n<const N: usize, const D: usize>(
+    sims: &mut [&mut PointSim<D>],
+    mut recs: Option<&mut [SummaryRecorder]>,
+    steps: u64,
+    every: u64,
+) -> Vec<CoreResult<()>>
+where
+    Builtin: Dispatch<D>,
+{
+    let b = sims.len();
+    // Padding lanes repeat the last rollout.
+    let at = |l: usize| l.min(b - 1);
+    let field = sims[0].field().clone();
+    let (dt, step) = {
+        let (_, _, step, dt, _) = sims[0].lane_parts();
+        (dt, *step)
+    };
+    let gains = |f: &dyn Fn(&PointSim<D>) -> Real| from_array(std::array::from_fn(|l| f(sims[at(l)])));
+    let params = Params::<D> {
+        k: std::array::from_fn(|d| gains(&|s| s.field().gains.k[d])),
+        speed: gains(&|s| s.field().gains.speed),
+        ckw: gains(&|s| s.field().gains.c * s.field().gains.kw),
+        kwd: gains(&|s| s.field().gains.kw * s.field().gains.d),
+        r: gains(&|s| s.field().repulsion.r),
+        r_top: gains(&|s| s.field().repulsion.r_top),
+        big_r: gains(&|s| s.field().repulsion.big_r),
+        alpha_max: gains(&|s| s.field().repulsion.alpha_max),
+        paper: field.repulsion.kind == RepulsionKind::Paper,
+    };
+    let mut x: [[__m256d; D]; N] =
+        std::array::from_fn(|i| std::array::from_fn(|d| gains(&|s| s.state().x[i][d])));
+    let mut w: [__m256d; N] = std::array::from_fn(|i| gains(&|s| s.state().w[i]));
+    let mut w_star = gains(&|s| s.state().target.w_star);
+    let mut sums = recs.as_deref().map(|r| Summaries::<N>::load(&r.iter().collect::<Vec<_>>()));
+    let mut live: [bool; WIDTH] = std::array::from_fn(|l| l < b);
+    let mut failed: [Failure<D>; WIDTH] = Default::default();
+    struct Visit<'a, const N: usize, const D: usize> {
+        params: &'a Params<D>,
+        x: &'a mut [[__m256d; D]; N],
+        w: &'a mut [__m256d; N],
+        w_star: &'a mut __m256d,
+        dt: Real,
+        step: u64,
+        steps: u64,
+        every: u64,
+        sums: Option<&'a mut Summaries<N>>,
+        live: &'a mut [bool; WIDTH],
+        failed: &'a mut [Failure<D>; WIDTH],
+    }
+    impl<const N: usize, const D: usize> PathVisitor<D> for Visit<'_, N, D> {
+        type Output = ();
+        fn visit<P: Path<D> + ?Sized>(self, path: &P) {
+            // SAFETY: `advance` checked that the CPU has AVX2.
+            unsafe {
+                run::<N, D, P>(
+                    path,
+                    self.params,
+                    self.x,
+                    self.w,
+                    self.w_star,
+                    self.dt,
+                    self.step,
+                    self.steps,
+                    self.every.max(1),
+                    self.sums,
+                    self.live,
+                    self.failed,
+                )
+            }
+        }
+    }
+    Builtin::dispatch(
+        &*field.path,
+        Visit {
+            params: &params,
+            x: &mut x,
+            w: &mut w,
+            w_star: &mut w_star,
+            dt,
+            step,
+            steps,
+            every,
+            sums: sums.as_mut(),
+            live: &mut live,
+            failed: &mut failed,
+        },
+    );
+    if let (Some(s), Some(r)) = (&sums, recs.as_deref_mut()) {
+        s.store(&mut r.iter_mut().collect::<Vec<_>>());
+    }
+    let mut out = Vec::with_capacity(b);
+    for (l, sim) in sims.iter_mut().enumerate() {
+        let finite = failed[l].is_none();
+        {
+            let (_, state, s_step, _, _) = sim.lane_parts();
+            if let Some((at, xs, ws, wss)) = failed[l].take() {
+                (*s_step, state.target.w_star) = (at, wss);
+                state.x.copy_from_slice(&xs);
+                state.w.copy_from_slice(&ws);
+            } else {
+                *s_step = step + steps;
+                state.target.w_star = lane(w_star, l);
+                for i in 0..N {
+                    state.w[i] = lane(w[i], l);
+                    state.x[i] = Vector::<D>::from_fn(|d, _| lane(x[i][d], l));
+                }
+            }
+        }
+        out.push(sim.lanes_done(finite));
+    }
+    out
+}
+
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::integrate::Integrator;
+    use crate::path::{AnyPath, PathSpec};
+    use crate::sim::{Batch, PointSimSpec, RunSummary, SummarySpec};
+    use std::f64::consts::PI;
+
+    fn lcg(z: &mut u64) -> f64 {
+        *z = z.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*z >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn specs(path: &AnyPath, n: usize, b: usize, kind: RepulsionKind, seed: u64) -> Vec<PointSimSpec> {
+        let mut z = seed;
+        let dim = path.dim();
+        let deg = PI / 180.0;
+        (0..b)
+            .map(|_| {
+                let w0: Vec<f64> = (0..n).map(|i| 0.2 + 0.25 * i as f64 + 0.1 * lcg(&mut z)).collect();
+                let x0: Vec<f64> = (0..n * dim).map(|_| 4.0 * lcg(&mut z) - 2.0).collect();
+                PointSimSpec {
+                    path: path.clone(),
+                    x0,
+                    w0,
+                    w_star0: lcg(&mut z),
+                    dt: 0.1,
+                    integrator: Integrator::Euler,
+                    k: vec![1.0 + 2.0 * lcg(&mut z)],
+                    speed: if lcg(&mut z) < 0.5 { -1.0 } else { 0.7 },
+                    kw: 0.5 + 0.5 * lcg(&mut z),
+                    d: 0.5 + lcg(&mut z),
+                    c: if lcg(&mut z) < 0.5 { None } else { Some(lcg(&mut z)) },
+                    d_opt: (28.0 + 4.0 * lcg(&mut z)) * deg,
+                    repulsion: kind,
+                    r: (14.0 + 2.0 * lcg(&mut z)) * deg,
+                    r_top: 5.0 * deg,
+                    big_r: (45.0 + 5.0 * lcg(&mut z)) * deg,
+                    alpha_max: 10.0,
+                    threads: Some(1),
+                }
+            })
+            .collect()
+    }
+
+    fn summary_spec(sim: &AnyPointSim, rows: usize, period: Option<f64>) -> SummarySpec {
+        let _ = sim;
+        SummarySpec { rows, tail: 0.3, tol_path: 0.05, tol_gap: 0.01, d_opt: 0.5, period, speed: -1.0 }
+    }
+
+    fn bits(s: &RunSummary) -> Vec<u64> {
+        [
+            s.final_path_error,
+            s.tail_path_error,
+            s.final_gap_min,
+            s.final_gap_max,
+            s.max_gap_error,
+            s.converged_at,
+            s.w_rate,
+            s.duration,
+            s.order_settled as u8 as f64,
+        ]
+        .map(f64::to_bits)
+        .to_vec()
+    }
+
+    #[test]
+    fn lane_sets_equal_rollouts_stepped_one_by_one() {
+        if !available() {
+            return;
+        }
+        let paths = [
+            PathSpec::Circle { center: [0.0, 0.0], radius: 1.8 }.build().unwrap(),
+            PathSpec::Line { point: vec![0.0, 1.0], direction: vec![1.0, 0.5] }.build().unwrap(),
+            PathSpec::Helix { center: [0.0, 0.0, 0.0], radius: 1.5, pitch: 0.7 }.build().unwrap(),
+        ];
+        for (case, path) in paths.iter().enumerate() {
+            for n in 1..=4 {
+                for kind in [RepulsionKind::Bounded, RepulsionKind::Paper] {
+                    let b = 7;
+                    let specs = specs(path, n, b, kind, (case * 10 + n) as u64);
+                    let (steps, every) = (150u64, 3u64);
+                    let rows = (steps / every) as usize + 1;
+                    let period = path.period();
+                    let sims: Vec<AnyPointSim> = specs.iter().map(|s| s.build().unwrap()).collect();
+                    let sum_specs: Vec<SummarySpec> =
+                        sims.iter().map(|s| summary_spec(s, rows, period)).collect();
+                    let mut batch = Batch::new(sims.clone(), Some(sum_specs.clone()), Some(1)).unwrap();
+                    // In two calls, as Python's chunks come.
+                    batch.advance(70, every, 0, false, Default::default()).unwrap();
+                    batch.advance(80, every, 0, true, Default::default()).unwrap();
+                    let got = batch.summaries().unwrap();
+                    for (k, (mut sim, spec)) in sims.into_iter().zip(sum_specs).enumerate() {
+                        let mut rec = SummaryRecorder::new(spec);
+                        sim.advance(steps, every, &mut rec).unwrap();
+                        sim.snapshot(&mut rec);
+                        let label = format!("case {case} n {n} {kind:?} rollout {k}");
+                        assert_eq!(bits(&rec.summary()), bits(&got[k]), "{label}");
+                        let (a, b) = (sim.state_flat(), batch.sims()[k].state_flat());
+                        let same = a.0.iter().zip(&b.0).all(|(p, q)| p.to_bits() == q.to_bits())
+                            && a.1.iter().zip(&b.1).all(|(p, q)| p.to_bits() == q.to_bits())
+                            && a.2.to_bits() == b.2.to_bits();
+                        assert!(same, "{label}: {a:?} vs {b:?}");
+                        assert_eq!(sim.steps_done(), batch.sims()[k].steps_done());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn one_rollout_going_non_finite_is_reported_alone() {
+        if !available() {
+            return;
+        }
+        // sqrt(w), log(w): leaves its domain at w <= 0, where rollout 2's lower robot drifts.
+        let path = PathSpec::Expression {
+            coords: vec!["sqrt(w)".into(), "log(w)".into()],
+            derivatives: vec![None, None],
+            period: None,
+            constants: vec![],
+        }
+        .build()
+        .unwrap();
+        let mut specs = specs(&path, 2, 6, RepulsionKind::Bounded, 5);
+        for (k, s) in specs.iter_mut().enumerate() {
+            s.w0 = vec![3.0, 3.6];
+            s.x0 = vec![3f64.sqrt(), 3f64.ln(), 3.6f64.sqrt(), 3.6f64.ln()];
+            (s.speed, s.w_star0) = if k == 2 { (-1.0, 3.0) } else { (0.2, 3.3) };
+        }
+        let sims: Vec<AnyPointSim> = specs.iter().map(|s| s.build().unwrap()).collect();
+        let mut batch = Batch::new(sims.clone(), None, Some(1)).unwrap();
+        let err = batch.advance(200, 1, 0, true, Default::default()).unwrap_err().to_string();
+        let mut one = sims[2].clone();
+        let alone = one.advance(200, 1, &mut crate::sim::Discard).unwrap_err().to_string();
+        assert!(err.contains("rollout 2:"), "{err}");
+        assert_eq!(err.replace("rollout 2: ", ""), alone);
+        for k in [0, 1, 3, 4, 5] {
+            let mut s = sims[k].clone();
+            s.advance(200, 1, &mut crate::sim::Discard).unwrap();
+            assert_eq!(s.state_flat(), batch.sims()[k].state_flat(), "rollout {k}");
+        }
+    }
+}
