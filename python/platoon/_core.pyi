@@ -118,6 +118,20 @@ class Batch:
         summary: dict[str, list[float]] | None = None,
         threads: int | None = None,
     ) -> Batch: ...
+    @staticmethod
+    def varied(
+        sim: Simulation,
+        columns: dict[str, NDArray[np.float64]],
+        *,
+        summary: dict[str, list[float]] | None = None,
+        threads: int | None = None,
+    ) -> Batch:
+        """Rollouts of `sim`'s spec with the numbers of `columns` varied, one row per rollout."""
+    @property
+    def lanes(self) -> bool:
+        """Whether small platoons step four rollouts per vector lane set (the same numbers)."""
+    @lanes.setter
+    def lanes(self, on: bool) -> None: ...
     def __len__(self) -> int:
         """Rollouts in the batch."""
     def advance(

@@ -17,9 +17,11 @@ from .errors import ConfigError, SimulationInterrupted
 from .simulate import (
     CHUNK_ROBOT_STEPS,
     PROGRESS_ROBOT_STEPS,
+    _alpha_slope,
     _build,
     check_scenario,
     deferred_interrupt,
+    max_tangent_norm,
     progress_bar,
 )
 from .trajectory import ARRAYS, Trajectory
@@ -31,6 +33,10 @@ VARIABLE = (
     "spacing.d_opt", "spacing.r", "spacing.r_top", "spacing.R",
     "target.w0", "robots.seed", "robots.x", "robots.w",
 )  # fmt: skip
+#: Whether batches may step small platoons four rollouts per vector lane set (the same bits
+#: as rollout by rollout, tested). Off by default for now: on the reference sweep the lane
+#: kernel (``sim/batch_lanes.rs``) measured slower than the per-rollout AVX2 loop.
+_LANES = False
 SUMMARY_FIELDS = (
     "final_path_error", "tail_path_error", "final_gap_min", "final_gap_max", "max_gap_error",
     "order_settled", "converged_at", "w_rate", "duration",
@@ -44,7 +50,7 @@ class BatchResult:
     :func:`platoon.metrics.summary`; gaps as min/max, ``converged_at`` NaN when not converged);
     ``final_x`` (B, N, n), ``final_w`` (B, N), ``final_w_star`` (B,) are the last states."""
 
-    scenarios: tuple[Scenario, ...]
+    scenarios: Sequence[Scenario]
     t: np.ndarray
     arrays: dict[str, np.ndarray]
     final_x: np.ndarray
@@ -85,7 +91,8 @@ class BatchResult:
         )  # fmt: skip
 
 
-def _variants(base: Scenario, vary: Mapping[str, Any]) -> list[Scenario]:
+def _check_vary(vary: Mapping[str, Any]) -> int:
+    """The number of rollouts ``vary`` gives (every key allowed, every entry one per rollout)."""
     lengths = {}
     for key, values in vary.items():
         if key not in VARIABLE:
@@ -106,31 +113,216 @@ def _variants(base: Scenario, vary: Mapping[str, Any]) -> list[Scenario]:
     b = next(iter(lengths.values()))
     if b == 0:
         raise ConfigError("vary", "needs at least one rollout")
-    out = []
-    for i in range(b):
-        tables: dict[str, dict[str, Any]] = {}
-        for key, values in vary.items():
-            table, name = key.split(".")
-            v = values[i]
-            tables.setdefault(table, {})[name] = v.item() if isinstance(v, np.generic) else v
-        changes: dict[str, Any] = {}
-        try:
-            for table, fields in tables.items():
-                if table == "robots":
-                    if "seed" in fields:
-                        changes["robots"] = dataclasses.replace(base.robots, seed=fields["seed"])
-                    else:
-                        changes["robots"] = Robots(
-                            x=fields.get("x", base.robots.x), w=fields.get("w", base.robots.w)
-                        )
-                elif table == "target":
-                    changes["target"] = Target(**fields)
+    return b
+
+
+def _variant(base: Scenario, vary: Mapping[str, Any], i: int) -> Scenario:
+    """Rollout ``i`` of ``vary`` as a scenario (validated; errors name ``vary[i]``)."""
+    tables: dict[str, dict[str, Any]] = {}
+    for key, values in vary.items():
+        table, name = key.split(".")
+        v = values[i]
+        tables.setdefault(table, {})[name] = v.item() if isinstance(v, np.generic) else v
+    changes: dict[str, Any] = {}
+    try:
+        for table, fields in tables.items():
+            if table == "robots":
+                if "seed" in fields:
+                    changes["robots"] = dataclasses.replace(base.robots, seed=fields["seed"])
                 else:
-                    changes[table] = dataclasses.replace(getattr(base, table), **fields)
-            out.append(base.with_(**changes))
-        except ConfigError as e:
-            raise ConfigError(f"vary[{i}].{e.field}", e.message) from None
+                    changes["robots"] = Robots(
+                        x=fields.get("x", base.robots.x), w=fields.get("w", base.robots.w)
+                    )
+            elif table == "target":
+                changes["target"] = Target(**fields)
+            else:
+                changes[table] = dataclasses.replace(getattr(base, table), **fields)
+        return base.with_(**changes)
+    except ConfigError as e:
+        raise ConfigError(f"vary[{i}].{e.field}", e.message) from None
+
+
+def _variants(base: Scenario, vary: Mapping[str, Any]) -> list[Scenario]:
+    return [_variant(base, vary, i) for i in range(_check_vary(vary))]
+
+
+class _Rollouts(Sequence[Scenario]):
+    """The scenarios of a batch run by arrays (:func:`_by_arrays`), each built when first asked
+    for: the same scenarios :func:`_variants` builds."""
+
+    def __init__(self, base: Scenario, vary: Mapping[str, Any], b: int) -> None:
+        self._base, self._vary, self._b = base, vary, b
+        self._built: dict[int, Scenario] = {}
+
+    def __len__(self) -> int:
+        return self._b
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(self._b))]
+        k = int(i) + (self._b if int(i) < 0 else 0)
+        if not 0 <= k < self._b:
+            raise IndexError(i)
+        if k not in self._built:
+            self._built[k] = _variant(self._base, self._vary, k)
+        return self._built[k]
+
+    def __repr__(self) -> str:
+        return f"<{self._b} rollouts of {self._base.name!r}>"
+
+
+#: vary fields a batch takes as arrays (one column each, validated at once) and the core's
+#: names for them.
+_ARRAY_FIELDS = {
+    "control.k": "k", "control.speed": "speed", "control.kw": "kw", "control.D": "D",
+    "control.C": "C", "spacing.d_opt": "d_opt", "spacing.r": "r", "spacing.r_top": "r_top",
+    "spacing.R": "R", "target.w0": "w_star0", "robots.x": "x0", "robots.w": "w0",
+    "robots.seed": "",
+}  # fmt: skip
+
+
+def _column(values: Any, kinds: str) -> np.ndarray | None:
+    """``values`` as an array of numbers of the given numpy kinds, or None (any other value,
+    left to the per-scenario path and its messages)."""
+    if isinstance(values, (str, bytes)):
+        return None
+    try:
+        a = np.asarray(values)
+    except (TypeError, ValueError):
+        return None
+    return a if a.dtype.kind in kinds and a.dtype != np.bool_ else None
+
+
+def _by_arrays(base: Scenario, vary: Mapping[str, Any], b: int) -> dict[str, np.ndarray] | None:
+    """The core's columns for ``vary`` over ``base``, each validated as a whole (the first bad
+    rollout raising the ConfigError its scenario would), or None where a varied field needs
+    whole scenarios (types or shapes other than one number per rollout, robots other than
+    base's, an open path whose checks depend on the varied speed or robots)."""
+    if base.robot_mode is not None or not set(vary) <= set(_ARRAY_FIELDS):
+        return None
+    n, dim = base.n_robots, base.dim
+    robots = {k for k in vary if k.startswith("robots.")}
+    if base.path.period is None and (robots or "control.speed" in vary):
+        return None
+    if "robots.seed" in vary and (base.robots.count is None or len(robots) > 1):
+        return None
+    if robots - {"robots.seed"} and base.robots.x is None:
+        return None
+    cols: dict[str, np.ndarray] = {}
+    for key, values in vary.items():
+        kinds = "iu" if key == "robots.seed" else "iuf"
+        a = _column(values, kinds)
+        shape = {"robots.x": (b, n, dim), "robots.w": (b, n)}.get(key, (b,))
+        if key == "control.k" and a is not None and a.ndim == 2 and a.shape[1] in (1, dim):
+            shape = a.shape
+        if a is None or a.shape != shape:
+            return None
+        cols[key] = a if key == "robots.seed" else a.astype(np.float64)
+    bad = np.zeros(b, dtype=bool)
+
+    def rows(a: np.ndarray) -> np.ndarray:
+        return a.reshape(b, -1)
+
+    for key, a in cols.items():
+        if key == "robots.seed":
+            bad |= (a < 0) | (a > 2**63 - 1)
+            continue
+        fin = ~np.isfinite(rows(a)).all(axis=1)
+        if key == "control.k":
+            bad |= fin | (rows(a) <= 0).any(axis=1)
+        elif key in ("control.kw", "control.D", "control.C"):
+            bad |= fin | (a < 0)
+        else:
+            bad |= fin
+    if any(k.startswith("spacing.") for k in cols):
+        sp = base.spacing
+        d, r, r_top, big_r = (
+            cols.get(f"spacing.{f}", np.float64(getattr(sp, f)))
+            for f in ("d_opt", "r", "r_top", "R")
+        )
+        with np.errstate(invalid="ignore"):
+            bad |= ~((d > 0) & (r > 0) & (r_top >= 0) & (big_r > 0))
+            bad |= ~((r_top < r) & (r < big_r) & (r < d) & (d < big_r))
+    if bad.any():
+        i = int(np.argmax(bad))
+        _variant(base, vary, i)  # raises the ConfigError rollout i's scenario raises
+        raise ConfigError(f"vary[{i}]", "is not a valid rollout")  # pragma: no cover
+    out: dict[str, np.ndarray] = {}
+    for key, a in cols.items():
+        name = _ARRAY_FIELDS[key]
+        if key == "robots.seed":
+            x0 = np.empty((b, n, dim))
+            w0 = np.empty((b, n))
+            for i, seed in enumerate(a.tolist()):
+                try:
+                    x0[i], w0[i] = dataclasses.replace(base.robots, seed=seed).initial_state(
+                        base.path
+                    )
+                except ConfigError as e:
+                    raise ConfigError(f"vary[{i}].{e.field}", e.message) from None
+            out["x0"], out["w0"] = x0, w0
+        else:
+            out[name] = np.ascontiguousarray(a)
     return out
+
+
+def _check_arrays(base: Scenario, vary: Mapping[str, Any], cols: Mapping[str, np.ndarray]) -> None:
+    """:func:`check_scenario`'s warnings for every rollout of an array batch: the figures it
+    checks computed for all rollouts at once, and the rollouts where one is reached checked
+    (and warned about) as scenarios, in order."""
+    b = len(next(iter(cols.values())))
+    n, c, sp = base.n_robots, base.control, base.spacing
+
+    def col(name: str, default: float) -> np.ndarray:
+        v = cols.get(name)
+        return np.full(b, default) if v is None else v
+
+    flag = np.zeros(b, dtype=bool)
+    if base.integrator == "euler":
+        k = cols.get("k")
+        kmax = (
+            np.full(b, max(c.k_per_axis(base.dim))) if k is None else k.reshape(b, -1).max(axis=1)
+        )
+        fmax = max_tangent_norm(base)
+        flag |= base.dt * kmax * (1 + fmax**2) >= 2
+        if n >= 2:
+            spacing = np.stack(
+                [col(f, float(getattr(sp, f))) for f in ("d_opt", "r", "r_top", "R")], axis=1
+            )
+            dd = col("D", c.D)
+            key = np.column_stack([spacing, dd])
+            uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+            inverse = inverse.reshape(-1)
+            slopes = np.array(
+                [_alpha_slope(c.repulsion, u[0], u[1], u[2], u[3], c.alpha_max) for u in uniq]
+            )[inverse]
+            if "C" in cols:
+                cc = cols["C"]
+            elif c.C != "auto":
+                cc = np.full(b, float(c.C))
+            else:
+                cc = np.array(
+                    [
+                        _core.auto_coordination_gain(
+                            c.repulsion,
+                            r=u[1],
+                            r_top=u[2],
+                            R=u[3],
+                            d_opt=u[0],
+                            D=u[4],
+                            robots=n,
+                            alpha_max=c.alpha_max,
+                        )
+                        for u in uniq
+                    ]
+                )[inverse]
+            m = 2 if n == 2 else 4
+            flag |= col("kw", c.kw) * (m * dd * slopes + cc) * base.dt >= 2
+    period = base.path.period
+    if period is not None:
+        flag |= n * col("d_opt", sp.d_opt) > period
+    for i in np.flatnonzero(flag).tolist():
+        check_scenario(_variant(base, vary, i))
 
 
 def simulate_batch(
@@ -170,8 +362,19 @@ def simulate_batch(
         base = scenarios.with_(steps=steps) if steps is not None else scenarios
         if record_every is not None:
             base = base.with_(record_every=record_every)
-        scs = _variants(base, vary) if vary else [base]
+        cols = None
+        if vary:
+            b = _check_vary(vary)
+            cols = _by_arrays(base, vary, b)
+        scs: Sequence[Scenario] = (
+            [base]
+            if not vary
+            else _Rollouts(base, vary, b)
+            if cols is not None
+            else _variants(base, vary)
+        )
     else:
+        cols = None
         if vary:
             raise ConfigError("vary", "give one base scenario with vary, or a list of scenarios")
         if not isinstance(scenarios, Sequence):
@@ -185,7 +388,7 @@ def simulate_batch(
             }
             scs = [s.with_(**changes) for s in scs]
     first = scs[0]
-    for i, s in enumerate(scs):
+    for i, s in enumerate(scs if cols is None else ()):
         if s.robot_mode is not None:
             raise ConfigError(
                 f"scenarios[{i}]", "batches run point robots; run robot scenarios with simulate"
@@ -213,25 +416,49 @@ def simulate_batch(
                 )
     if not 0 < tail <= 1:
         raise ConfigError("tail", f"must be in (0, 1], got {tail}")
-    for s in scs:
-        check_scenario(s)
+    if first.robot_mode is not None:
+        raise ConfigError(
+            "scenarios[0]", "batches run point robots; run robot scenarios with simulate"
+        )
+    if cols is None:
+        for s in scs:
+            check_scenario(s)
+    else:
+        _check_arrays(first, vary or {}, cols)
     b, n, dim = len(scs), first.n_robots, first.dim
     total, every = first.steps, first.record_every
     rows = math.ceil(total / every) + 1
-    sims = [_build(s, s.integrator, 1) for s in scs]
     summary_spec = None
     if record == "summary":
+        if cols is None:
+            d_opt = [s.spacing.d_opt for s in scs]
+            speed = [s.control.speed for s in scs]
+        else:
+            d_opt = cols.get("d_opt", np.full(b, first.spacing.d_opt)).tolist()
+            speed = cols.get("speed", np.full(b, first.control.speed)).tolist()
         summary_spec = {
             "rows": [float(rows)] * b,
             "tail": [float(tail)] * b,
             "tol_path": [float(tol_path)] * b,
-            "tol_gap": [
-                float(tol_gap) if tol_gap is not None else 0.02 * s.spacing.d_opt for s in scs
-            ],
-            "d_opt": [s.spacing.d_opt for s in scs],
-            "speed": [s.control.speed for s in scs],
+            "tol_gap": [float(tol_gap) if tol_gap is not None else 0.02 * d for d in d_opt],
+            "d_opt": d_opt,
+            "speed": speed,
         }
-    batch = _core.Batch(sims, summary=summary_spec, threads=threads)
+    if cols is None:
+        sims = [_build(s, s.integrator, 1) for s in scs]
+        batch = _core.Batch(sims, summary=summary_spec, threads=threads)
+    else:
+        try:
+            batch = _core.Batch.varied(
+                _build(first, first.integrator, 1), cols, summary=summary_spec, threads=threads
+            )
+        except ConfigError as e:
+            # The core's check of a rollout (the automatic C, say): as its scenario gives it.
+            if e.field.startswith("vary["):
+                i = int(e.field[5 : e.field.index("]")])
+                _build(scs[i], first.integrator, 1)
+            raise
+    batch.lanes = _LANES
     shapes = {
         "x": (b, rows, n, dim),
         "path_error": (b, rows, n, dim),
@@ -260,7 +487,7 @@ def simulate_batch(
 
 
 def _result(
-    scs: list[Scenario], batch: Any, out: dict[str, np.ndarray], rows: int, *, complete: bool
+    scs: Sequence[Scenario], batch: Any, out: dict[str, np.ndarray], rows: int, *, complete: bool
 ) -> BatchResult:
     first = scs[0]
     every = first.record_every
@@ -268,7 +495,7 @@ def _result(
     t = steps_at * first.dt
     x, w, ws = batch.state()
     return BatchResult(
-        scenarios=tuple(scs),
+        scenarios=scs if isinstance(scs, _Rollouts) else tuple(scs),
         t=t,
         arrays={a: v[:, :rows] for a, v in out.items()},
         final_x=x,

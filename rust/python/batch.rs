@@ -3,9 +3,11 @@
 use super::convert::shaped;
 use super::guarded;
 use super::simulation::PySimulation;
-use crate::sim::{Batch, Out, SummarySpec};
+use crate::sim::{AnyPointSim, Batch, Out, SummarySpec};
 use crate::CoreError;
-use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyReadwriteArrayDyn, PyUntypedArrayMethods};
+use numpy::{
+    IntoPyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -32,43 +34,98 @@ impl PyBatch {
         summary: Option<Bound<'_, PyDict>>,
         threads: Option<usize>,
     ) -> PyResult<Self> {
-        let specs = match summary {
-            None => None,
-            Some(d) => {
-                let get = |k: &str| -> PyResult<Vec<f64>> {
-                    d.get_item(k)?
-                        .ok_or_else(|| PyErr::from(CoreError::invalid("summary", format!("needs '{k}'"))))?
-                        .extract()
-                };
-                let (rows, tail, tol_path, tol_gap, d_opt, speed) = (
-                    get("rows")?,
-                    get("tail")?,
-                    get("tol_path")?,
-                    get("tol_gap")?,
-                    get("d_opt")?,
-                    get("speed")?,
-                );
-                let b = sims.len();
-                if [&rows, &tail, &tol_path, &tol_gap, &d_opt, &speed].iter().any(|v| v.len() != b) {
-                    return Err(CoreError::invalid("summary", format!("every entry needs {b} values")).into());
-                }
-                Some(
-                    (0..b)
-                        .map(|i| SummarySpec {
-                            rows: rows[i] as usize,
-                            tail: tail[i],
-                            tol_path: tol_path[i],
-                            tol_gap: tol_gap[i],
-                            d_opt: d_opt[i],
-                            period: sims[i].period(),
-                            speed: speed[i],
-                        })
-                        .collect(),
-                )
-            }
-        };
+        let periods: Vec<Option<f64>> = sims.iter().map(|s| s.period()).collect();
+        let specs = summary_specs(summary, &periods)?;
         let sims = sims.iter().map(|s| s.inner().clone()).collect();
         Ok(PyBatch { batch: Batch::new(sims, specs, threads)? })
+    }
+
+    /// Rollouts of `sim`'s spec with some numbers varied: `columns` maps spec fields (k,
+    /// speed, kw, D, C, d_opt, r, r_top, R, w_star0: shape (B,), k also (B, dim); x0 (B, N,
+    /// dim); w0 (B, N)) to one value per rollout, float64. Each rollout's spec is validated as
+    /// `Simulation` does; an error names the rollout (`vary[b].field`).
+    #[staticmethod]
+    #[pyo3(signature = (sim, columns, *, summary = None, threads = None))]
+    fn varied(
+        sim: PyRef<'_, PySimulation>,
+        columns: Bound<'_, PyDict>,
+        summary: Option<Bound<'_, PyDict>>,
+        threads: Option<usize>,
+    ) -> PyResult<Self> {
+        let base = sim.spec().clone();
+        let (n, dim) = (base.w0.len(), base.path.dim());
+        let mut cols: Vec<(String, Vec<f64>, usize)> = Vec::new();
+        let mut b: Option<usize> = None;
+        for (key, value) in columns.iter() {
+            let key: String = key.extract()?;
+            let a: PyReadonlyArrayDyn<'_, f64> = value.extract()?;
+            let shape = a.shape().to_vec();
+            let tail: Vec<usize> = match key.as_str() {
+                "k" if shape.len() == 2 => vec![shape[1]],
+                "k" | "speed" | "kw" | "D" | "C" | "d_opt" | "r" | "r_top" | "R" | "w_star0" => vec![],
+                "x0" => vec![n, dim],
+                "w0" => vec![n],
+                _ => return Err(CoreError::invalid("vary", format!("cannot vary '{key}' by arrays")).into()),
+            };
+            if shape.is_empty() || shape[1..] != tail[..] || b.is_some_and(|b| b != shape[0]) {
+                return Err(CoreError::invalid(
+                    format!("vary.{key}"),
+                    format!(
+                        "needs shape ({}, {tail:?}), got {shape:?}",
+                        b.map_or("B".into(), |b| b.to_string())
+                    ),
+                )
+                .into());
+            }
+            b = Some(shape[0]);
+            let per = tail.iter().product::<usize>();
+            let values =
+                a.as_slice().map(<[f64]>::to_vec).unwrap_or_else(|_| a.as_array().iter().copied().collect());
+            cols.push((key, values, per));
+        }
+        let b = b.ok_or_else(|| PyErr::from(CoreError::invalid("vary", "needs at least one column")))?;
+        let build = |i: usize| -> Result<AnyPointSim, CoreError> {
+            let mut spec = base.clone();
+            for (key, values, per) in &cols {
+                let v = &values[i * per..(i + 1) * per];
+                match key.as_str() {
+                    "k" => spec.k = v.to_vec(),
+                    "speed" => spec.speed = v[0],
+                    "kw" => spec.kw = v[0],
+                    "D" => spec.d = v[0],
+                    "C" => spec.c = Some(v[0]),
+                    "d_opt" => spec.d_opt = v[0],
+                    "r" => spec.r = v[0],
+                    "r_top" => spec.r_top = v[0],
+                    "R" => spec.big_r = v[0],
+                    "w_star0" => spec.w_star0 = v[0],
+                    "x0" => spec.x0 = v.to_vec(),
+                    _ => spec.w0 = v.to_vec(),
+                }
+            }
+            spec.build().map_err(|e| match e {
+                CoreError::Invalid { field, message } => {
+                    CoreError::Invalid { field: format!("vary[{i}].{field}"), message }
+                }
+                other => other,
+            })
+        };
+        let sims = py_build(sim.py(), b, build)?;
+        let periods = vec![base.path.period(); b];
+        let specs = summary_specs(summary, &periods)?;
+        Ok(PyBatch { batch: Batch::new(sims, specs, threads)? })
+    }
+
+    /// Whether small platoons step four rollouts at a time in vector lanes when no arrays are
+    /// recorded (the default; the same numbers either way).
+    #[getter]
+    fn lanes(&self) -> bool {
+        self.batch.lanes
+    }
+
+    #[setter]
+    fn set_lanes(&mut self, on: bool) {
+        self.batch.lanes = on;
     }
 
     /// Rollouts in the batch.
@@ -200,6 +257,48 @@ impl PyBatch {
     fn steps_done(&self) -> u64 {
         self.batch.sims()[0].steps_done()
     }
+}
+
+/// `b` simulations from `build`, built with the GIL released.
+fn py_build(
+    py: Python<'_>,
+    b: usize,
+    build: impl Fn(usize) -> Result<AnyPointSim, CoreError> + Sync,
+) -> PyResult<Vec<AnyPointSim>> {
+    Ok(py.detach(|| guarded(|| (0..b).map(&build).collect::<Result<Vec<_>, _>>()))?)
+}
+
+/// The running summaries' specs from Python's dict of per-rollout lists (rows, tail,
+/// tol_path, tol_gap, d_opt, speed), with each rollout's path period.
+fn summary_specs(
+    summary: Option<Bound<'_, PyDict>>,
+    periods: &[Option<f64>],
+) -> PyResult<Option<Vec<SummarySpec>>> {
+    let Some(d) = summary else { return Ok(None) };
+    let get = |k: &str| -> PyResult<Vec<f64>> {
+        d.get_item(k)?
+            .ok_or_else(|| PyErr::from(CoreError::invalid("summary", format!("needs '{k}'"))))?
+            .extract()
+    };
+    let (rows, tail, tol_path, tol_gap, d_opt, speed) =
+        (get("rows")?, get("tail")?, get("tol_path")?, get("tol_gap")?, get("d_opt")?, get("speed")?);
+    let b = periods.len();
+    if [&rows, &tail, &tol_path, &tol_gap, &d_opt, &speed].iter().any(|v| v.len() != b) {
+        return Err(CoreError::invalid("summary", format!("every entry needs {b} values")).into());
+    }
+    Ok(Some(
+        (0..b)
+            .map(|i| SummarySpec {
+                rows: rows[i] as usize,
+                tail: tail[i],
+                tol_path: tol_path[i],
+                tol_gap: tol_gap[i],
+                d_opt: d_opt[i],
+                period: periods[i],
+                speed: speed[i],
+            })
+            .collect(),
+    ))
 }
 
 fn not_contiguous() -> PyErr {

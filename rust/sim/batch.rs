@@ -93,6 +93,9 @@ pub struct Batch {
     summaries: Option<Vec<SummaryRecorder>>,
     /// Where the rollouts run (fork-safe, see `crate::pool`).
     pool: Pool,
+    /// Whether small platoons may step four rollouts at a time (`batch_lanes`; the same
+    /// numbers either way, off for tests that compare the two).
+    pub lanes: bool,
 }
 
 impl Batch {
@@ -123,7 +126,7 @@ impl Batch {
         }
         let pool = Pool::new(threads)?;
         let summaries = summaries.map(|s| s.into_iter().map(SummaryRecorder::new).collect());
-        Ok(Batch { sims, summaries, pool })
+        Ok(Batch { sims, summaries, pool, lanes: true })
     }
 
     /// Rollouts in the batch.
@@ -164,7 +167,7 @@ impl Batch {
         outs: [Option<Out<'a>>; 5],
     ) -> CoreResult<()> {
         #[cfg(target_arch = "x86_64")]
-        if outs.iter().all(Option::is_none) && super::batch_lanes::available() {
+        if self.lanes && outs.iter().all(Option::is_none) && super::batch_lanes::available() {
             return self.advance_lanes(steps, record_every, row, finish);
         }
         let b = self.sims.len();
@@ -222,7 +225,11 @@ impl Batch {
                     sims.iter_mut()
                         .map(|sim| {
                             let summary = recs.as_mut().and_then(|r| r.next());
-                            sim.advance(steps, record_every, &mut RowSink { row, summary, ..Default::default() })
+                            sim.advance(
+                                steps,
+                                record_every,
+                                &mut RowSink { row, summary, ..Default::default() },
+                            )
                         })
                         .collect()
                 });

@@ -379,11 +379,8 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
                 for k in i + 1..N {
                     let d = wrap_lanes(_mm256_sub_pd(ws[i], ws[k]), period);
                     let a = alpha(p, _mm256_andnot_pd(splat(-0.0), d));
-                    let dir = _mm256_blendv_pd(
-                        splat(-1.0),
-                        splat(1.0),
-                        _mm256_cmp_pd::<_CMP_GT_OQ>(d, splat(0.0)),
-                    );
+                    let dir =
+                        _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, splat(0.0)));
                     let push = _mm256_mul_pd(a, dir);
                     terms[i][k] = push;
                     terms[k][i] = _mm256_xor_pd(push, splat(-0.0));
@@ -519,7 +516,9 @@ pub(crate) fn advance(
     if let Some(r) = &recs {
         let r0 = &r[0];
         let same = r.iter().all(|q| {
-            q.first_tail == r0.first_tail && q.row == r0.row && q.spec.period.map(f64::to_bits) == r0.spec.period.map(f64::to_bits)
+            q.first_tail == r0.first_tail
+                && q.row == r0.row
+                && q.spec.period.map(f64::to_bits) == r0.spec.period.map(f64::to_bits)
         });
         if !same {
             return None;
@@ -678,7 +677,6 @@ where
     }
     out
 }
-
 
 #[cfg(test)]
 mod tests {
