@@ -265,7 +265,7 @@ fn py_build(
     b: usize,
     build: impl Fn(usize) -> Result<AnyPointSim, CoreError> + Sync,
 ) -> PyResult<Vec<AnyPointSim>> {
-    Ok(py.detach(|| guarded(|| (0..b).map(&build).collect::<Result<Vec<_>, _>>()))?)
+    py.detach(|| guarded(|| (0..b).map(&build).collect::<Result<Vec<_>, _>>()))
 }
 
 /// The running summaries' specs from Python's dict of per-rollout lists (rows, tail,

@@ -194,6 +194,7 @@ impl<const N: usize> Summaries<N> {
     /// # Safety
     /// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)]
     unsafe fn record<const D: usize>(
         &mut self,
         t: Real,
@@ -567,7 +568,7 @@ where
 
 fn advance_n<const N: usize, const D: usize>(
     sims: &mut [&mut PointSim<D>],
-    mut recs: Option<&mut [SummaryRecorder]>,
+    recs: Option<&mut [SummaryRecorder]>,
     steps: u64,
     every: u64,
 ) -> Vec<CoreResult<()>>
@@ -652,7 +653,7 @@ where
             failed: &mut failed,
         },
     );
-    if let (Some(s), Some(r)) = (&sums, recs.as_deref_mut()) {
+    if let (Some(s), Some(r)) = (&sums, recs) {
         s.store(&mut r.iter_mut().collect::<Vec<_>>());
     }
     let mut out = Vec::with_capacity(b);
