@@ -365,6 +365,7 @@ pub(crate) unsafe fn sums_lanes(
     assert!(lo <= at && at + WIDTH <= hi && hi <= ws.len());
     let (big_r, zero, sign) = (splat(rep.big_r), splat(0.0), splat(-0.0));
     let paper = rep.kind == RepulsionKind::Paper;
+    let (r, near) = (splat(rep.r), splat(if paper { rep.alpha_max } else { 1.0 }));
     // SAFETY (of every load): at + WIDTH <= hi <= ws.len(), and each load below checks that
     // its four entries lie within lo..hi.
     let wi = unsafe { _mm256_loadu_pd(ws.as_ptr().add(at)) };
@@ -395,13 +396,16 @@ pub(crate) unsafe fn sums_lanes(
             let d = if side == 0 { gap } else { _mm256_xor_pd(gap, sign) };
             odd = _mm256_or_pd(odd, _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_EQ_OQ>(d, zero)));
             let s = _mm256_andnot_pd(sign, d);
-            // SAFETY: the CPU has AVX2 (the caller's word).
-            let a = unsafe {
-                if paper {
-                    alpha_lanes::<true>(rep, s)
-                } else {
-                    alpha_lanes::<false>(rep, s)
-                }
+            // Within r alpha is its maximum (in a crowd, most neighbours): no division then.
+            let saturated = _mm256_cmp_pd::<_CMP_LE_OQ>(s, r);
+            let a = if _mm256_movemask_pd(_mm256_andnot_pd(saturated, on)) == 0 {
+                near
+            } else if paper {
+                // SAFETY: the CPU has AVX2 (the caller's word).
+                unsafe { alpha_lanes::<true>(rep, s) }
+            } else {
+                // SAFETY: as above.
+                unsafe { alpha_lanes::<false>(rep, s) }
             };
             let dir = _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero));
             // A lane whose walk stopped adds +0, which changes no sum (a sum is never -0).
