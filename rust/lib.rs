@@ -18,6 +18,7 @@ pub mod robot;
 pub mod sim;
 mod simd;
 pub mod target;
+mod team;
 pub mod world;
 
 #[cfg(feature = "python")]

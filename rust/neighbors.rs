@@ -349,11 +349,11 @@ fn walk_with(
 /// stretch) and ones with a neighbour at exactly the same w (the push's direction then goes by
 /// index).
 ///
-/// # Safety
-/// The CPU must support AVX2; `lo <= at` and `at + 4 <= hi <= ws.len()`.
+/// Panics unless `lo <= at` and `at + 4 <= hi <= ws.len()`.
 #[cfg(target_arch = "x86_64")]
-#[inline(always)]
-pub(crate) unsafe fn sums_lanes(
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(crate) fn sums_lanes(
     ws: &[Real],
     at: usize,
     lo: usize,
@@ -366,8 +366,7 @@ pub(crate) unsafe fn sums_lanes(
     let (big_r, zero, sign) = (splat(rep.big_r), splat(0.0), splat(-0.0));
     let paper = rep.kind == RepulsionKind::Paper;
     let (r, near) = (splat(rep.r), splat(if paper { rep.alpha_max } else { 1.0 }));
-    // SAFETY (of every load): at + WIDTH <= hi <= ws.len(), and each load below checks that
-    // its four entries lie within lo..hi.
+    // SAFETY: entries at..at + WIDTH lie within ws (at + WIDTH <= hi <= ws.len(), asserted).
     let wi = unsafe { _mm256_loadu_pd(ws.as_ptr().add(at)) };
     let mut sum = zero;
     let mut odd = _mm256_setzero_pd();
@@ -383,6 +382,8 @@ pub(crate) unsafe fn sums_lanes(
                 break;
             }
             let from = if side == 0 { at - k } else { at + k };
+            // SAFETY: entries from..from + WIDTH lie within lo..hi, so within ws: behind,
+            // from = at - k >= lo; ahead, from + WIDTH = at + WIDTH + k <= hi (`inside`).
             let wk = unsafe { _mm256_loadu_pd(ws.as_ptr().add(from)) };
             // (w_i - w_k) + 0 behind, (w_k - w_i) + 0 ahead: the walk's `+ off` only turns a
             // -0 into +0, and a zero difference is a tie, left to the walk.
@@ -401,7 +402,7 @@ pub(crate) unsafe fn sums_lanes(
             let a = if _mm256_movemask_pd(_mm256_andnot_pd(saturated, on)) == 0 {
                 near
             } else if paper {
-                // SAFETY: the CPU has AVX2 (the caller's word).
+                // SAFETY: the CPU has AVX2 (this function's target feature).
                 unsafe { alpha_lanes::<true>(rep, s) }
             } else {
                 // SAFETY: as above.

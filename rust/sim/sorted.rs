@@ -22,6 +22,7 @@ use crate::math::{lanes_of, Real, Vector, LANES};
 use crate::neighbors::{before, descents, fix, sorted_by_w, walk, Idx, Sortable};
 use crate::path::Path;
 use crate::sim::point::Slots;
+use crate::team::{self, Cursor, Exclusive, Shared, SpinBarrier};
 use rayon::prelude::*;
 
 /// The repair runs when at most one robot in this many changed places in a step; more, and
@@ -171,13 +172,13 @@ impl<const D: usize> SortedPlatoon<D> {
         spare.counts.resize(buckets.count, 0);
         self.next.resize(n, 0.0);
         SortJob {
-            x: Shared(self.x.as_mut_ptr()),
-            w: Shared(self.w.as_mut_ptr()),
-            id: Shared(self.id.as_mut_ptr()),
-            to_x: Shared(spare.x.as_mut_ptr()),
-            to_w: Shared(self.next.as_mut_ptr()),
-            to_id: Shared(spare.id.as_mut_ptr()),
-            counts: Shared(spare.counts.as_mut_ptr()),
+            x: Shared::new(self.x.as_mut_ptr()),
+            w: Shared::new(self.w.as_mut_ptr()),
+            id: Shared::new(self.id.as_mut_ptr()),
+            to_x: Shared::new(spare.x.as_mut_ptr()),
+            to_w: Shared::new(self.next.as_mut_ptr()),
+            to_id: Shared::new(spare.id.as_mut_ptr()),
+            counts: Shared::new(spare.counts.as_mut_ptr()),
             n,
             start: self.start,
             buckets,
@@ -222,7 +223,7 @@ impl<const D: usize> SortedPlatoon<D> {
             }
             return;
         }
-        let (xs, ws) = (Shared(x.as_mut_ptr()), Shared(w.as_mut_ptr()));
+        let (xs, ws) = (Shared::new(x.as_mut_ptr()), Shared::new(w.as_mut_ptr()));
         self.x
             .par_chunks(PAR_CHUNK)
             .zip(self.w.par_chunks(PAR_CHUNK))
@@ -370,7 +371,6 @@ impl<const D: usize> SortedPlatoon<D> {
         P: Path<D> + ?Sized,
         F: FnMut(Option<bool>) -> Option<(Real, Option<Scatter<D>>)> + Send,
     {
-        use std::sync::atomic::Ordering::Relaxed;
         let circular = field.period().is_some();
         let threads = rayon::current_num_threads();
         let chunks = self.w.len().div_ceil(PAR_CHUNK);
@@ -383,17 +383,20 @@ impl<const D: usize> SortedPlatoon<D> {
             plan: Exclusive::new(None),
             sort: Exclusive::new(None),
             done: (0..threads).map(|_| std::sync::Mutex::new((true, Vec::new(), 0))).collect(),
-            cursors: (0..threads).map(|v| Cursor(share(v).into())).collect(),
+            cursors: (0..threads).map(|v| Cursor::new(share(v))).collect(),
         };
         // The leader's start of the next step: the chunks' cursors back, and the next plan.
-        // SAFETY (of callers): the leader alone, between two barriers.
-        let next_step = |team: &Team<'_, D, F>, finite: bool| unsafe {
+        // Called by the leader alone, between two barriers.
+        let next_step = |team: &Team<'_, D, F>, finite: bool| {
             for (v, cursor) in team.cursors.iter().enumerate() {
-                cursor.0.store(share(v), Relaxed);
+                cursor.reset(share(v));
             }
-            let lead = team.lead.get();
-            *team.plan.get() =
-                (lead.between)(Some(finite)).map(|(w_star, out)| lead.sorted.plan(w_star, out));
+            // SAFETY: the leader alone between two barriers (every call's place) has the lead
+            // and writes the plan.
+            let lead = unsafe { team.lead.get() };
+            // SAFETY: as above.
+            let plan = unsafe { team.plan.get() };
+            *plan = (lead.between)(Some(finite)).map(|(w_star, out)| lead.sorted.plan(w_star, out));
         };
         // SAFETY: each phase's accesses are exclusive as `Team` documents: the leader alone
         // between the barriers, every thread its own chunks (and reads) during a pass, its
@@ -413,14 +416,14 @@ impl<const D: usize> SortedPlatoon<D> {
                 // slowed down, by a neighbour on its core say, does not hold the others up).
                 for v in (k..threads).chain(0..k) {
                     loop {
-                        let c = team.cursors[v].0.fetch_add(1, Relaxed);
+                        let c = team.cursors[v].take();
                         if c >= share(v + 1) {
                             break;
                         }
                         let first = c * PAR_CHUNK;
                         let len = PAR_CHUNK.min(plan.n - first);
-                        let xs = std::slice::from_raw_parts_mut(plan.x.0.add(first), len);
-                        let wn = std::slice::from_raw_parts_mut(plan.next.0.add(first), len);
+                        let xs = plan.x.slice_mut(first, len);
+                        let wn = plan.next.slice_mut(first, len);
                         let (finite, bad) = pass(&from, first, xs, wn, plan.out);
                         done.0 &= finite;
                         done.1.extend(bad);
@@ -461,22 +464,16 @@ impl<const D: usize> SortedPlatoon<D> {
                 }
             }
         };
-        rayon::broadcast(|ctx| {
-            // A thread that panics stops the others at their next barrier instead of leaving
-            // them waiting for it.
-            let guard = Abort(&team.barrier);
-            work(ctx.index());
-            std::mem::forget(guard);
-        });
+        team::broadcast(&team.barrier, work);
     }
 
     /// A team step's pointers into the storage (valid until the storage next changes).
     fn plan(&mut self, w_star: Real, out: Option<Scatter<D>>) -> Plan<D> {
         Plan {
-            x: Shared(self.x.as_mut_ptr()),
-            next: Shared(self.next.as_mut_ptr()),
-            w: Shared(self.w.as_mut_ptr()),
-            id: Shared(self.id.as_mut_ptr()),
+            x: Shared::new(self.x.as_mut_ptr()),
+            next: Shared::new(self.next.as_mut_ptr()),
+            w: Shared::new(self.w.as_mut_ptr()),
+            id: Shared::new(self.id.as_mut_ptr()),
             n: self.w.len(),
             start: self.start,
             w_star,
@@ -515,15 +512,16 @@ impl<const D: usize> SortJob<D> {
         // SAFETY: the storage is only read while the parts run; `counts` has a bucket per
         // robot and each part its own range of them.
         let (w, id, x) = unsafe { (self.w.slice(n), self.id.slice(n), self.x.slice(n)) };
-        let counts = unsafe { std::slice::from_raw_parts_mut(self.counts.0.add(range.start), range.len()) };
+        // SAFETY: buckets `range` are this part's alone (parts have disjoint ranges).
+        let counts = unsafe { self.counts.slice_mut(range.start, range.len()) };
         let (below, mine) = bucket::count(range.clone(), n, b, |p| w[p], counts);
         // SAFETY: the part's robots go to positions below..below + mine of the spare arrays
         // (the buckets before the part's hold `below` robots): its own range of them.
         let (to_x, to_w, to_id) = unsafe {
             (
-                std::slice::from_raw_parts_mut(self.to_x.0.add(below), mine),
-                std::slice::from_raw_parts_mut(self.to_w.0.add(below), mine),
-                std::slice::from_raw_parts_mut(self.to_id.0.add(below), mine),
+                self.to_x.slice_mut(below, mine),
+                self.to_w.slice_mut(below, mine),
+                self.to_id.slice_mut(below, mine),
             )
         };
         bucket::place(
@@ -579,85 +577,6 @@ struct Team<'a, const D: usize, F> {
     cursors: Vec<Cursor>,
 }
 
-/// A cursor in a cache line of its own (its thread updates it chunk by chunk).
-#[repr(align(128))]
-struct Cursor(std::sync::atomic::AtomicUsize);
-
-/// A value that threads take turns at, exclusively, as their barriers order them.
-struct Exclusive<T>(std::cell::UnsafeCell<T>);
-
-// SAFETY: accesses are exclusive (see each use), and the value is sent between threads.
-unsafe impl<T: Send> Sync for Exclusive<T> {}
-
-impl<T> Exclusive<T> {
-    fn new(v: T) -> Self {
-        Exclusive(std::cell::UnsafeCell::new(v))
-    }
-
-    /// # Safety
-    /// No other thread accesses the value until this thread next passes a barrier.
-    #[allow(clippy::mut_from_ref)]
-    unsafe fn get(&self) -> &mut T {
-        &mut *self.0.get()
-    }
-
-    /// # Safety
-    /// No thread writes the value until this thread next passes a barrier (`T` is then read
-    /// by several threads at once: it must be `Sync`).
-    unsafe fn read(&self) -> &T
-    where
-        T: Sync,
-    {
-        &*self.0.get()
-    }
-}
-
-/// A barrier for threads that each have a core: they spin while they wait (then yield, in
-/// case they share one), so that none falls asleep between two steps.
-struct SpinBarrier {
-    threads: usize,
-    arrived: std::sync::atomic::AtomicUsize,
-    generation: std::sync::atomic::AtomicUsize,
-    aborted: std::sync::atomic::AtomicBool,
-}
-
-impl SpinBarrier {
-    fn new(threads: usize) -> Self {
-        SpinBarrier { threads, arrived: 0.into(), generation: 0.into(), aborted: false.into() }
-    }
-
-    /// Waits until every thread has called `wait` as often as this one (everything each did
-    /// before is then visible to all); panics if a thread panicked instead.
-    fn wait(&self) {
-        use std::sync::atomic::Ordering::{AcqRel, Acquire, Relaxed, Release};
-        let generation = self.generation.load(Acquire);
-        if self.arrived.fetch_add(1, AcqRel) + 1 == self.threads {
-            self.arrived.store(0, Relaxed);
-            self.generation.fetch_add(1, Release);
-            return;
-        }
-        let mut spins = 0u32;
-        while self.generation.load(Acquire) == generation {
-            assert!(!self.aborted.load(Relaxed), "another thread of the team panicked");
-            if spins < 1 << 12 {
-                spins += 1;
-                std::hint::spin_loop();
-            } else {
-                std::thread::yield_now();
-            }
-        }
-    }
-}
-
-/// Marks its barrier aborted when dropped (by a panic: it is forgotten otherwise).
-struct Abort<'a>(&'a SpinBarrier);
-
-impl Drop for Abort<'_> {
-    fn drop(&mut self) {
-        self.0.aborted.store(true, std::sync::atomic::Ordering::Relaxed);
-    }
-}
-
 /// What every chunk of a step steps from: the field, the path as its concrete type (`path` is
 /// `field.path`), the storage's w and robot indices, the position of the smallest w, the
 /// virtual target and the time step.
@@ -695,7 +614,9 @@ unsafe fn pass<const D: usize, P: Path<D> + ?Sized>(
 ) -> (bool, Vec<usize>) {
     let id = from.id;
     let finite = match out {
+        // SAFETY: `out` as the caller guarantees.
         Some(out) => unsafe { step_chunk::<D, P, true>(from, first, xs, wn, out) },
+        // SAFETY: nothing is written without RECORD.
         None => unsafe { step_chunk::<D, P, false>(from, first, xs, wn, Scatter::NONE) },
     };
     let mut bad = Vec::new();
@@ -722,30 +643,6 @@ pub(crate) enum Sink<'a, const D: usize> {
     Arrays { x: &'a mut [Vector<D>], w: &'a mut [Real], repulsion: &'a mut [Real], phi: &'a mut [Vector<D>] },
 }
 
-/// An array that several threads write at disjoint indices.
-#[derive(Clone, Copy)]
-struct Shared<T>(*mut T);
-
-// SAFETY: writers keep to disjoint indices (see each use).
-unsafe impl<T> Send for Shared<T> {}
-unsafe impl<T> Sync for Shared<T> {}
-
-impl<T> Shared<T> {
-    /// # Safety
-    /// `i` is within the array, and no other thread accesses element `i` meanwhile.
-    #[inline(always)]
-    unsafe fn write(&self, i: usize, v: T) {
-        *self.0.add(i) = v;
-    }
-
-    /// # Safety
-    /// The array holds `n` elements, which no thread writes while the slice lives.
-    #[inline(always)]
-    unsafe fn slice<'a>(&self, n: usize) -> &'a [T] {
-        std::slice::from_raw_parts(self.0, n)
-    }
-}
-
 /// A [`Sink`]'s arrays, which every chunk of a parallel step writes at the indices of its
 /// robots (x and phi flat: robot i's coordinates at `i * D..`).
 #[derive(Clone, Copy)]
@@ -770,16 +667,17 @@ impl<const D: usize> Scatter<D> {
                 (x.as_mut_ptr().cast(), w.as_mut_ptr(), repulsion.as_mut_ptr(), phi.as_mut_ptr().cast())
             }
         };
-        Scatter { x: Shared(x), w: Shared(w), repulsion: Shared(repulsion), phi: Shared(phi) }
+        Scatter {
+            x: Shared::new(x),
+            w: Shared::new(w),
+            repulsion: Shared::new(repulsion),
+            phi: Shared::new(phi),
+        }
     }
 
     /// No arrays (steps that record nothing never write).
-    const NONE: Self = Scatter {
-        x: Shared(std::ptr::null_mut()),
-        w: Shared(std::ptr::null_mut()),
-        repulsion: Shared(std::ptr::null_mut()),
-        phi: Shared(std::ptr::null_mut()),
-    };
+    const NONE: Self =
+        Scatter { x: Shared::NONE, w: Shared::NONE, repulsion: Shared::NONE, phi: Shared::NONE };
 
     /// Writes robot `i`'s row.
     ///
@@ -787,12 +685,16 @@ impl<const D: usize> Scatter<D> {
     /// `i` is within the arrays, and no other thread writes robot `i` meanwhile.
     #[inline(always)]
     unsafe fn put(self, i: usize, x: Vector<D>, w: Real, repulsion: Real, phi: Vector<D>) {
-        for d in 0..D {
-            self.x.write(i * D + d, x[d]);
-            self.phi.write(i * D + d, phi[d]);
+        // SAFETY: robot i's entries (i * D + d of x and phi, i of w and repulsion) are within
+        // the arrays of every robot and this thread's alone (the caller's word).
+        unsafe {
+            for d in 0..D {
+                self.x.write(i * D + d, x[d]);
+                self.phi.write(i * D + d, phi[d]);
+            }
+            self.w.write(i, w);
+            self.repulsion.write(i, repulsion);
         }
-        self.w.write(i, w);
-        self.repulsion.write(i, repulsion);
     }
 }
 
@@ -826,7 +728,8 @@ unsafe fn step_chunk<const D: usize, P: Path<D> + ?Sized, const RECORD: bool>(
             let mu = walk_at(w, id, start, p, field);
             let (ux, uw, rep, phi) = field.terms(xs[j], w[p], f[j], df[j], w_star, period, mu);
             if RECORD {
-                out.put(id[p] as usize, xs[j], w[p], rep, phi);
+                // SAFETY: robot id[p]'s row is this chunk's alone (the caller's word).
+                unsafe { out.put(id[p] as usize, xs[j], w[p], rep, phi) };
             }
             (xs[j], wn[j]) = euler_update(xs[j], w[p], ux, uw, dt, period);
             finite &= xs[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
@@ -899,15 +802,19 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: boo
             let wv = simd::padded(&w[p0..p0 + m]);
             let xv = simd::coordinates(&xs[j0..j0 + m]);
             let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));
-            let law = simd::terms(&g, &xv, wv, &fv, &dfv, w_star, period, mu);
+            // SAFETY: the CPU has AVX2 (this function's target feature).
+            let law = unsafe { simd::terms(&g, &xv, wv, &fv, &dfv, w_star, period, mu) };
             if RECORD {
                 let (rep, phi) = (to_array(law.repulsion), law.phi.map(to_array));
                 for l in 0..m {
                     let (p, j) = (p0 + l, j0 + l);
-                    out.put(id[p] as usize, xs[j], w[p], rep[l], Vector::<D>::from_fn(|d, _| phi[d][l]));
+                    let phi = Vector::<D>::from_fn(|d, _| phi[d][l]);
+                    // SAFETY: robot id[p]'s row is this chunk's alone (the caller's word).
+                    unsafe { out.put(id[p] as usize, xs[j], w[p], rep[l], phi) };
                 }
             }
-            let (xv, wv, not_finite) = simd::euler_update(&xv, wv, &law.ux, law.uw, dt, period);
+            // SAFETY: the CPU has AVX2 (this function's target feature).
+            let (xv, wv, not_finite) = unsafe { simd::euler_update(&xv, wv, &law.ux, law.uw, dt, period) };
             let valid = simd::mask(std::array::from_fn(|l| l < m));
             bad = _mm256_or_pd(bad, _mm256_and_pd(not_finite, valid));
             let (wa, xa) = (to_array(wv), xv.map(to_array));
