@@ -626,7 +626,7 @@ where
                 self.field.velocities_with(path, &s.x, &s.w, s.target.w_star, &mut self.vel, self.parallel);
                 self.vel_valid = true;
             }
-            if self.step % every == 0 {
+            if self.step.is_multiple_of(every) {
                 self.record(frames);
             }
             let ok = match self.integrator {

@@ -428,7 +428,7 @@ impl RobotSim {
         let every = record_every.max(1);
         self.reserve(f, steps, every, scan_every)?;
         for _ in 0..steps {
-            if self.step % every == 0 {
+            if self.step.is_multiple_of(every) {
                 self.record_with_scan(f, every, scan_every)?;
             }
             self.control_step()?;
@@ -466,7 +466,7 @@ impl RobotSim {
 
     fn record_with_scan(&mut self, f: &mut RobotFrames, every: u64, scan_every: u64) -> CoreResult<()> {
         self.record(f);
-        if scan_every > 0 && self.laser.is_some() && (self.step / every) % scan_every == 0 {
+        if scan_every > 0 && self.laser.is_some() && (self.step / every).is_multiple_of(scan_every) {
             self.world.set_robot_poses(&self.poses)?;
             self.scan()?;
             f.scan.extend_from_slice(&self.ranges);
