@@ -10,6 +10,11 @@
 //! [`crate::field::Field::velocities`], [`crate::neighbors::pair_sums`] and
 //! [`crate::integrate::euler_step`] (no fused multiply-adds), so results are bit-identical to
 //! the general loop (tested in `sim::point`).
+//!
+//! Platoons of up to [`MAX_ROBOTS`] (those that sum over all pairs) step in [`run_groups`]:
+//! the robots [`WIDTH`] to a vector, the pushes within a group as above, those between two
+//! groups as a 4 x 4 block (one vector per robot of the later group, transposed for the
+//! later group's sums), each robot's terms still summed in ascending partner order.
 
 #![cfg(target_arch = "x86_64")]
 
@@ -18,7 +23,7 @@ use crate::integrate::State;
 use crate::math::{Real, Vector, LANES};
 use crate::path::Path;
 use crate::repulsion::{Repulsion, RepulsionKind};
-use crate::sim::point::{LaneRow, Recorder};
+use crate::sim::point::{LaneRow, Recorder, Row};
 use crate::simd::{self, alpha_lanes, from_array, mask, splat, to_array, wrap_lanes};
 use std::arch::x86_64::*;
 
@@ -40,6 +45,30 @@ fn negate(on: [bool; WIDTH]) -> __m256d {
     from_array(on.map(|b| if b { -0.0 } else { 0.0 }))
 }
 
+/// The pushes alpha(|d|) sign(d), d = wrap(w_i - w_k), of robots i (the lanes of `wi`) on
+/// robots k (those of `wk`), for i < k: `neighbors::pair_sums`' `push`, the same operations.
+/// # Safety
+/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+#[inline(always)]
+unsafe fn push<const PAPER: bool>(
+    rep: &Repulsion,
+    wi: __m256d,
+    wk: __m256d,
+    period: Option<Real>,
+) -> __m256d {
+    // SAFETY: AVX and AVX2 instructions, and `wrap_lanes` and `alpha_lanes`, which ask no more
+    // than AVX2: the caller guarantees it.
+    unsafe {
+        let d = wrap_lanes(_mm256_sub_pd(wi, wk), period);
+        let a = alpha_lanes::<PAPER>(rep, _mm256_andnot_pd(splat(-0.0), d));
+        // direction(d, i, k) for i < k: +1 above, -1 below and at a tie.
+        _mm256_mul_pd(
+            a,
+            _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, splat(0.0))),
+        )
+    }
+}
+
 /// The pushes of the pairs (i, k), i < k, in two vectors: (0, 1), (0, 2), (0, 3), (1, 2) and
 /// (1, 3), (2, 3): alpha(|d|) sign(d), d = wrap(w_i - w_k) (`neighbors::pair_sums`), zero for
 /// pairs with a padding lane (`valid`), the second vector not computed for 3 robots or fewer.
@@ -53,21 +82,6 @@ unsafe fn pushes<const PAPER: bool>(
     n: usize,
     valid: &[__m256d; 2],
 ) -> [__m256d; 2] {
-    #[inline(always)]
-    unsafe fn push<const PAPER: bool>(
-        rep: &Repulsion,
-        wi: __m256d,
-        wk: __m256d,
-        period: Option<Real>,
-    ) -> __m256d {
-        let d = wrap_lanes(_mm256_sub_pd(wi, wk), period);
-        let a = alpha_lanes::<PAPER>(rep, _mm256_andnot_pd(splat(-0.0), d));
-        // direction(d, i, k) for i < k: +1 above, -1 below and at a tie.
-        _mm256_mul_pd(
-            a,
-            _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, splat(0.0))),
-        )
-    }
     // Lane selectors: (i0, i1, i2, i3) as 2-bit fields, lowest first.
     let low = push::<PAPER>(
         rep,
@@ -216,6 +230,301 @@ unsafe fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Re
     for (i, (xi, wi)) in state.x.iter_mut().zip(&mut state.w).enumerate() {
         *wi = wa[i];
         *xi = Vector::<D>::from_fn(|d, _| xa[d][i]);
+    }
+    state.target = target;
+    Done { step, finite }
+}
+
+/// Robots the grouped loop ([`run_groups`]) steps at most: [`GROUPS`] vectors of [`WIDTH`].
+pub(crate) const MAX_ROBOTS: usize = GROUPS * WIDTH;
+const GROUPS: usize = 8;
+const _: () = assert!(MAX_ROBOTS == crate::neighbors::BRUTE_FORCE_MAX && LANES == 2 * WIDTH);
+
+/// Lane `K` of `v` in every lane.
+/// # Safety
+/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+#[inline(always)]
+unsafe fn broadcast<const K: usize>(v: __m256d) -> __m256d {
+    // SAFETY: `vpermpd` needs AVX2, which the caller guarantees.
+    unsafe {
+        match K {
+            0 => _mm256_permute4x64_pd::<0b00_00_00_00>(v),
+            1 => _mm256_permute4x64_pd::<0b01_01_01_01>(v),
+            2 => _mm256_permute4x64_pd::<0b10_10_10_10>(v),
+            _ => _mm256_permute4x64_pd::<0b11_11_11_11>(v),
+        }
+    }
+}
+
+/// The 4 x 4 transpose: lane l of vector k becomes lane k of vector l.
+/// # Safety
+/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+#[inline(always)]
+unsafe fn transpose(b: [__m256d; WIDTH]) -> [__m256d; WIDTH] {
+    // SAFETY: AVX instructions, which the caller guarantees (AVX2 implies AVX).
+    unsafe {
+        let t0 = _mm256_unpacklo_pd(b[0], b[1]);
+        let t1 = _mm256_unpackhi_pd(b[0], b[1]);
+        let t2 = _mm256_unpacklo_pd(b[2], b[3]);
+        let t3 = _mm256_unpackhi_pd(b[2], b[3]);
+        [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ]
+    }
+}
+
+/// `acc + t` in the lanes of `ADD`'s zero bits, `acc - t` in those of its one bits: the
+/// `mu[i] += push` and `mu[k] -= push` of `neighbors::pair_sums`, the same IEEE operations.
+/// # Safety
+/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+#[inline(always)]
+unsafe fn add_sub<const SUB: i32>(acc: __m256d, t: __m256d) -> __m256d {
+    // SAFETY: AVX instructions, which the caller guarantees.
+    unsafe { _mm256_blend_pd::<SUB>(_mm256_add_pd(acc, t), _mm256_sub_pd(acc, t)) }
+}
+
+/// `acc` (the sums of group's robots so far) plus the pushes among the group's first `n`
+/// robots, each robot's in ascending partner order (`valid`: [`pushes`]' pair masks).
+/// # Safety
+/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+#[inline(always)]
+unsafe fn in_group<const PAPER: bool>(
+    rep: &Repulsion,
+    w: __m256d,
+    period: Option<Real>,
+    n: usize,
+    valid: &[__m256d; 2],
+    acc: __m256d,
+) -> __m256d {
+    if n < 2 {
+        return acc;
+    }
+    // SAFETY: AVX2 code, which the caller guarantees; `pushes` asks no more.
+    unsafe {
+        let [p, q] = pushes::<PAPER>(rep, w, period, n, valid);
+        // As in `pair_sums` (this module's): robot 0 gets p01, p02, p03; robot 1 -p01, p12,
+        // p13; robot 2 -p02, -p12, p23; robot 3 -p03, -p13, -p23.
+        let first = _mm256_permute4x64_pd::<0b10_01_00_00>(p);
+        let second = _mm256_blend_pd::<0b1000>(
+            _mm256_permute4x64_pd::<0b11_11_11_01>(p),
+            _mm256_permute4x64_pd::<0b00_00_00_00>(q),
+        );
+        let third = _mm256_blend_pd::<0b0001>(
+            _mm256_permute4x64_pd::<0b01_01_00_00>(q),
+            _mm256_permute4x64_pd::<0b10_10_10_10>(p),
+        );
+        let acc = add_sub::<0b1110>(acc, first);
+        let acc = add_sub::<0b1100>(acc, second);
+        add_sub::<0b1000>(acc, third)
+    }
+}
+
+/// The pushes between the robots i of an earlier group (`w_lo`) and the first `n` robots k of a
+/// later one (`w_hi`): added to `mu_lo` in ascending k, subtracted from `mu_hi` in ascending i.
+/// # Safety
+/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+#[inline(always)]
+unsafe fn across<const PAPER: bool>(
+    rep: &Repulsion,
+    w_lo: __m256d,
+    w_hi: __m256d,
+    n: usize,
+    period: Option<Real>,
+    mu_lo: &mut __m256d,
+    mu_hi: &mut __m256d,
+) {
+    // SAFETY: AVX2 code, which the caller guarantees; `push` and `broadcast` ask no more.
+    unsafe {
+        // Pushes of robots k past `n` (padding) stay zero: they only reach padding lanes.
+        let mut b = [splat(0.0); WIDTH];
+        b[0] = push::<PAPER>(rep, w_lo, broadcast::<0>(w_hi), period);
+        if n > 1 {
+            b[1] = push::<PAPER>(rep, w_lo, broadcast::<1>(w_hi), period);
+        }
+        if n > 2 {
+            b[2] = push::<PAPER>(rep, w_lo, broadcast::<2>(w_hi), period);
+        }
+        if n > 3 {
+            b[3] = push::<PAPER>(rep, w_lo, broadcast::<3>(w_hi), period);
+        }
+        let mut acc = *mu_lo;
+        for bk in &b[..n] {
+            acc = _mm256_add_pd(acc, *bk);
+        }
+        *mu_lo = acc;
+        let mut acc = *mu_hi;
+        for bi in transpose(b) {
+            acc = _mm256_sub_pd(acc, bi);
+        }
+        *mu_hi = acc;
+    }
+}
+
+/// mu of every robot of `n`, in groups of [`WIDTH`] (`w`), summed as `neighbors::pair_sums`
+/// sums them: robot i's terms in ascending partner order, from +0.
+/// # Safety
+/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+#[inline(always)]
+unsafe fn group_sums<const PAPER: bool>(
+    rep: &Repulsion,
+    w: &[__m256d; GROUPS],
+    n: usize,
+    period: Option<Real>,
+    in_last: &[__m256d; 2],
+) -> [__m256d; GROUPS] {
+    let groups = n.div_ceil(WIDTH);
+    let full = [mask([true; WIDTH]), mask([true, true, false, false])];
+    let mut mu = [splat(0.0); GROUPS];
+    // Group lo's robots have their terms from earlier groups when its turn comes (`across`,
+    // in ascending lo); then those within the group, then those of later groups.
+    for lo in 0..groups {
+        let size = (n - lo * WIDTH).min(WIDTH);
+        let valid = if size < WIDTH { in_last } else { &full };
+        // SAFETY: AVX2 code, which the caller guarantees.
+        mu[lo] = unsafe { in_group::<PAPER>(rep, w[lo], period, size, valid, mu[lo]) };
+        for hi in lo + 1..groups {
+            let (below, above) = mu.split_at_mut(hi);
+            let size = (n - hi * WIDTH).min(WIDTH);
+            // SAFETY: as above.
+            unsafe { across::<PAPER>(rep, w[lo], w[hi], size, period, &mut below[lo], &mut above[0]) };
+        }
+    }
+    mu
+}
+
+/// [`run`] for platoons of up to [`MAX_ROBOTS`] robots, [`WIDTH`] to a vector: the pair sums by
+/// groups ([`group_sums`]), the path two groups to an `eval_lanes` call; the same bits.
+///
+/// # Safety
+/// The CPU must support AVX2 ([`available`]).
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn run_groups<const D: usize, P: Path<D> + ?Sized, R: Recorder>(
+    field: &Field<D>,
+    path: &P,
+    state: &mut State<D>,
+    dt: Real,
+    step: u64,
+    steps: u64,
+    every: u64,
+    frames: &mut R,
+) -> Done {
+    // SAFETY: the CPU has AVX2 (this function's contract), all `groups_with` asks.
+    unsafe {
+        match field.repulsion.kind {
+            RepulsionKind::Bounded => {
+                groups_with::<D, false, P, R>(field, path, state, dt, step, steps, every, frames)
+            }
+            RepulsionKind::Paper => {
+                groups_with::<D, true, P, R>(field, path, state, dt, step, steps, every, frames)
+            }
+        }
+    }
+}
+
+/// # Safety
+/// As [`run_groups`].
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn groups_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Recorder>(
+    field: &Field<D>,
+    path: &P,
+    state: &mut State<D>,
+    dt: Real,
+    mut step: u64,
+    steps: u64,
+    every: u64,
+    frames: &mut R,
+) -> Done {
+    let n = state.w.len();
+    assert!((1..=MAX_ROBOTS).contains(&n));
+    let groups = n.div_ceil(WIDTH);
+    let last = n - (groups - 1) * WIDTH;
+    let (g, rep) = (field.gains, field.repulsion);
+    let period = path.period();
+    let mut target = state.target;
+    // Padding lanes (past robot n - 1 in the last group) start at zeros, receive no pushes
+    // and never reach a sum, a row or the state.
+    let (mut w, mut x) = ([splat(0.0); GROUPS], [[splat(0.0); D]; GROUPS]);
+    for h in 0..groups {
+        let robots = h * WIDTH..(h * WIDTH + WIDTH).min(n);
+        w[h] = simd::padded(&state.w[robots.clone()]);
+        x[h] = simd::coordinates(&state.x[robots]);
+    }
+    let in_last = [mask([last > 1, last > 2, last > 3, last > 2]), mask([last > 3, last > 3, false, false])];
+    let robots_last = mask(std::array::from_fn(|l| l < last));
+    let zero = Vector::<D>::zeros();
+    // A recorded row, robot by robot (padding past n).
+    let (mut xs, mut ws, mut reps, mut phis) =
+        ([zero; MAX_ROBOTS], [0.0; MAX_ROBOTS], [0.0; MAX_ROBOTS], [zero; MAX_ROBOTS]);
+    let (mut ux, mut uw) = ([[splat(0.0); D]; GROUPS], [splat(0.0); GROUPS]);
+    let mut phase = step % every;
+    let mut finite = true;
+    for _ in 0..steps {
+        let mu = group_sums::<PAPER>(&rep, &w, n, period, &in_last);
+        for c in 0..groups.div_ceil(2) {
+            let (h, pair) = (2 * c, 2 * c + 1 < groups);
+            let mut wl = [0.0; LANES];
+            wl[..WIDTH].copy_from_slice(&to_array(w[h]));
+            if pair {
+                wl[WIDTH..].copy_from_slice(&to_array(w[h + 1]));
+            }
+            let (f, df) = path.eval_lanes_inline(&wl);
+            for (k, h) in (h..groups.min(h + 2)).enumerate() {
+                let lanes = k * WIDTH..(k + 1) * WIDTH;
+                let (f, df) = (simd::coordinates(&f[lanes.clone()]), simd::coordinates(&df[lanes]));
+                let law = simd::terms(&g, &x[h], w[h], &f, &df, target.w_star, period, mu[h]);
+                (ux[h], uw[h]) = (law.ux, law.uw);
+                if phase == 0 {
+                    let (wa, ra) = (to_array(w[h]), to_array(law.repulsion));
+                    let (xa, pa) = (x[h].map(to_array), law.phi.map(to_array));
+                    for l in 0..WIDTH {
+                        let i = h * WIDTH + l;
+                        (ws[i], reps[i]) = (wa[l], ra[l]);
+                        xs[i] = Vector::<D>::from_fn(|d, _| xa[d][l]);
+                        phis[i] = Vector::<D>::from_fn(|d, _| pa[d][l]);
+                    }
+                }
+            }
+        }
+        if phase == 0 {
+            frames.record(&Row {
+                t: step as Real * dt,
+                x: &xs[..n],
+                w: &ws[..n],
+                w_star: target.w_star,
+                repulsion: &reps[..n],
+                phi: &phis[..n],
+            });
+        }
+        phase += 1;
+        if phase == every {
+            phase = 0;
+        }
+        let mut bad = splat(0.0);
+        for h in 0..groups {
+            let probe;
+            (x[h], w[h], probe) = simd::euler_update(&x[h], w[h], &ux[h], uw[h], dt, period);
+            // Padding lanes do not count.
+            bad = _mm256_or_pd(bad, if h + 1 == groups { _mm256_and_pd(probe, robots_last) } else { probe });
+        }
+        target.w_star = target.advanced(dt);
+        step += 1;
+        if _mm256_movemask_pd(bad) != 0 {
+            finite = false;
+            break;
+        }
+    }
+    for h in 0..groups {
+        let (wa, xa) = (to_array(w[h]), x[h].map(to_array));
+        for l in 0..WIDTH.min(n - h * WIDTH) {
+            let i = h * WIDTH + l;
+            state.w[i] = wa[l];
+            state.x[i] = Vector::<D>::from_fn(|d, _| xa[d][l]);
+        }
     }
     state.target = target;
     Done { step, finite }

@@ -763,14 +763,15 @@ where
         frames: &mut R,
     ) -> CoreResult<()> {
         #[cfg(target_arch = "x86_64")]
-        if self.state.w.len() <= lanes::WIDTH && lanes::available() {
+        if lanes::available() {
             return self.advance_lanes(path, steps, every, frames);
         }
         self.advance_small_scalar(path, steps, every, frames)
     }
 
-    /// [`PointSim::advance_small`] without vector lanes: the fused loop compiled for each
-    /// size up to 4 (the state then stays in registers), and once for larger ones.
+    /// [`PointSim::advance_small`] without vector lanes (CPUs without AVX2): the fused loop
+    /// compiled for each size up to 4 (the state then stays in registers), and once for
+    /// larger ones.
     fn advance_small_scalar<P: Path<D> + ?Sized, R: Recorder>(
         &mut self,
         path: &P,
@@ -787,8 +788,9 @@ where
         }
     }
 
-    /// [`PointSim::advance_small`] for up to [`lanes::WIDTH`] robots on a CPU with AVX2: one
-    /// robot per vector lane ([`lanes::run`]).
+    /// [`PointSim::advance_small`] on a CPU with AVX2, one robot per vector lane: up to
+    /// [`lanes::WIDTH`] robots in one vector ([`lanes::run`]), up to [`lanes::MAX_ROBOTS`] in
+    /// groups of that many ([`lanes::run_groups`]; `groups` takes it for any size, for tests).
     #[cfg(target_arch = "x86_64")]
     fn advance_lanes<P: Path<D> + ?Sized, R: Recorder>(
         &mut self,
@@ -797,9 +799,29 @@ where
         every: u64,
         frames: &mut R,
     ) -> CoreResult<()> {
-        let (field, state) = (&self.field, &mut self.state);
-        // SAFETY: only called where `lanes::available()` (the CPU has AVX2).
-        let done = unsafe { lanes::run(field, path, state, self.dt, self.step, steps, every, frames) };
+        self.advance_lanes_as(path, steps, every, frames, false)
+    }
+
+    /// [`PointSim::advance_lanes`], through [`lanes::run_groups`] for every size if `groups`.
+    #[cfg(target_arch = "x86_64")]
+    fn advance_lanes_as<P: Path<D> + ?Sized, R: Recorder>(
+        &mut self,
+        path: &P,
+        steps: u64,
+        every: u64,
+        frames: &mut R,
+        groups: bool,
+    ) -> CoreResult<()> {
+        let (field, state, dt, step) = (&self.field, &mut self.state, self.dt, self.step);
+        assert!(lanes::available() && state.w.len() <= lanes::MAX_ROBOTS);
+        // SAFETY: the CPU has AVX2 (asserted), all either loop asks.
+        let done = unsafe {
+            if state.w.len() <= lanes::WIDTH && !groups {
+                lanes::run(field, path, state, dt, step, steps, every, frames)
+            } else {
+                lanes::run_groups(field, path, state, dt, step, steps, every, frames)
+            }
+        };
         self.step = done.step;
         self.vel_valid = false;
         if done.finite {
@@ -1464,6 +1486,177 @@ mod tests {
             }
         }
         assert!(overtakes >= 4, "only {overtakes} runs reordered");
+    }
+
+    /// The bits of every recorded array of `f`.
+    fn frame_bits(f: &Frames) -> [Vec<u64>; 6] {
+        [&f.t, &f.x, &f.w, &f.w_star, &f.repulsion, &f.path_error]
+            .map(|a| a.iter().map(|v| v.to_bits()).collect())
+    }
+
+    /// Rows `rows` of `f`.
+    fn rows_of(f: &Frames, rows: impl Iterator<Item = usize>) -> Frames {
+        let (n, d) = (f.robots, f.dim);
+        let mut out = Frames { robots: n, dim: d, ..Frames::default() };
+        for k in rows {
+            out.t.push(f.t[k]);
+            out.w_star.push(f.w_star[k]);
+            out.x.extend_from_slice(&f.x[k * n * d..(k + 1) * n * d]);
+            out.w.extend_from_slice(&f.w[k * n..(k + 1) * n]);
+            out.repulsion.extend_from_slice(&f.repulsion[k * n..(k + 1) * n]);
+            out.path_error.extend_from_slice(&f.path_error[k * n * d..(k + 1) * n * d]);
+        }
+        out
+    }
+
+    /// `steps` steps of the small-platoon loop, recorded every `every`: the scalar fused loop,
+    /// or with `lanes` the vector lanes (by groups for every size, with `groups`).
+    fn small_run<const D: usize>(
+        sim: &mut PointSim<D>,
+        steps: u64,
+        every: u64,
+        lanes: bool,
+        groups: bool,
+    ) -> (CoreResult<()>, Frames)
+    where
+        Builtin: Dispatch<D>,
+    {
+        struct Visit<'a, const D: usize> {
+            sim: &'a mut PointSim<D>,
+            steps: u64,
+            every: u64,
+            lanes: bool,
+            groups: bool,
+        }
+        impl<const D: usize> PathVisitor<D> for Visit<'_, D>
+        where
+            Builtin: Dispatch<D>,
+        {
+            type Output = (CoreResult<()>, Frames);
+            fn visit<P: Path<D> + ?Sized>(self, path: &P) -> Self::Output {
+                let (sim, steps, every) = (self.sim, self.steps, self.every);
+                let mut frames = Frames::with_capacity(sim.state.w.len(), D, 0);
+                let result = if self.lanes {
+                    #[cfg(target_arch = "x86_64")]
+                    let result = sim.advance_lanes_as(path, steps, every, &mut frames, self.groups);
+                    #[cfg(not(target_arch = "x86_64"))]
+                    let result = sim.advance_small_scalar(path, steps, every, &mut frames);
+                    result
+                } else {
+                    sim.advance_small_scalar(path, steps, every, &mut frames)
+                };
+                if result.is_ok() {
+                    sim.snapshot(&mut frames);
+                }
+                (result, frames)
+            }
+        }
+        let path = sim.field.path.clone();
+        Builtin::dispatch(&*path, Visit { sim, steps, every, lanes, groups })
+    }
+
+    #[test]
+    fn grouped_lanes_equal_the_general_loop_bit_for_bit() {
+        #[cfg(target_arch = "x86_64")]
+        if !lanes::available() {
+            return;
+        }
+        // Closed and open paths, 2-D and 3-D; crowded (every robot has several partners within
+        // R, some within r), with exact ties within a group and across groups, robots crossing
+        // the seam; recorded every step, sparsely and only at the ends.
+        let paths = [
+            circle(1.8),
+            PathSpec::Lissajous { center: [0.2, -0.1], a: 2.0, b: 0.5 }.build().unwrap(),
+            PathSpec::Line { point: vec![0.0, 1.0], direction: vec![1.0, 0.5] }.build().unwrap(),
+            PathSpec::Helix { center: [0.0, 0.0, 0.0], radius: 1.5, pitch: 0.7 }.build().unwrap(),
+        ];
+        let steps = 90u64;
+        for path in paths {
+            let dim = path.dim();
+            for n in 1usize..=BRUTE_FORCE_MAX {
+                for kind in [RepulsionKind::Bounded, RepulsionKind::Paper] {
+                    let mut w0: Vec<f64> =
+                        (0..n).map(|i| 0.3 + 0.2 * i as f64 - 0.05 * (i % 2) as f64).collect();
+                    if n > 3 {
+                        w0[3] = w0[2];
+                    }
+                    if n > 9 {
+                        w0[9] = w0[6];
+                    }
+                    let x0: Vec<f64> = (0..n * dim)
+                        .map(|k| 1.5 * ((k * 37 % 11) as f64 / 11.0 - 0.5) + 0.3 * k as f64)
+                        .collect();
+                    let mut s = spec(path.clone(), x0, w0, Integrator::Euler);
+                    s.repulsion = kind;
+                    let general = match s.build().unwrap() {
+                        AnyPointSim::D2(g) => general_loop(&g, steps + 1),
+                        AnyPointSim::D3(g) => general_loop(&g, steps + 1),
+                    };
+                    assert!(general.repulsion.iter().any(|&r| r != 0.0) || n == 1);
+                    for every in [1u64, 7, 1000] {
+                        let want = rows_of(
+                            &general,
+                            (0..steps as usize).step_by(every as usize).chain([steps as usize]),
+                        );
+                        // Through `advance` (the lanes where there are), the groups for every
+                        // size, and the scalar loop.
+                        let mut sim = s.build().unwrap();
+                        let mut got = sim.frames(steps as usize + 1);
+                        sim.advance(steps, every, &mut got).unwrap();
+                        sim.snapshot(&mut got);
+                        let run = |lanes: bool, groups: bool| match s.build().unwrap() {
+                            AnyPointSim::D2(mut g) => small_run(&mut g, steps, every, lanes, groups),
+                            AnyPointSim::D3(mut g) => small_run(&mut g, steps, every, lanes, groups),
+                        };
+                        let (grouped, scalar) = (run(true, true), run(false, false));
+                        let label = format!("path dim {dim}, {n} robots, {kind:?}, every {every}");
+                        assert!(grouped.0.is_ok() && scalar.0.is_ok(), "{label}");
+                        assert!(frame_bits(&got) == frame_bits(&want), "advance: {label}");
+                        assert!(frame_bits(&grouped.1) == frame_bits(&want), "groups: {label}");
+                        assert!(frame_bits(&scalar.1) == frame_bits(&want), "scalar: {label}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_small_run_that_goes_non_finite_stops_alike_in_lanes_and_scalar() {
+        // The lowest robots are driven below w = 0, where sqrt(w) and log(w) leave their domain.
+        for n in [1usize, 3, 5, 6, 8, 13, 24, 32] {
+            for every in [1u64, 3] {
+                let w0: Vec<f64> = (0..n).map(|i| 0.25 + 0.04 * i as f64).collect();
+                let x0: Vec<f64> = w0.iter().flat_map(|w| [w.sqrt(), w.ln()]).collect();
+                let mut s = spec(sqrt_log(), x0, w0, Integrator::Euler);
+                s.speed = -1.0;
+                let run = |lanes: bool, groups: bool| match s.build().unwrap() {
+                    AnyPointSim::D2(mut g) => {
+                        let (r, f) = small_run(&mut g, 200, every, lanes, groups);
+                        let s = &g.state;
+                        let bits: Vec<u64> =
+                            s.w.iter()
+                                .chain(s.x.iter().flat_map(|x| x.iter()))
+                                .map(|v| v.to_bits())
+                                .collect();
+                        (r.map_err(|e| e.to_string()), f, (bits, g.steps_done()))
+                    }
+                    AnyPointSim::D3(_) => unreachable!(),
+                };
+                let scalar = run(false, false);
+                let err = scalar.0.clone().unwrap_err();
+                assert!(err.contains("non-finite at step") && !err.contains("at step 0,"), "{err}");
+                if every == 1 {
+                    assert!(scalar.1.path_error.iter().any(|v| v.is_nan()), "{n} robots: no NaN recorded");
+                }
+                for (lanes, groups) in [(true, false), (true, true)] {
+                    let got = run(lanes, groups);
+                    let label = format!("{n} robots, every {every}, groups {groups}");
+                    assert_eq!(got.0, scalar.0, "{label}");
+                    assert!(frame_bits(&got.1) == frame_bits(&scalar.1), "{label}: rows differ");
+                    assert_eq!(got.2, scalar.2, "{label}: end states differ");
+                }
+            }
+        }
     }
 
     /// Timing aid for profiling (`cargo test --release small_rollout_timing -- --ignored --nocapture`).
