@@ -56,22 +56,27 @@ pub(crate) fn mask(on: [bool; WIDTH]) -> __m256d {
 /// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
 #[inline(always)]
 pub(crate) unsafe fn wrap_lanes(a: __m256d, period: Option<Real>) -> __m256d {
-    let Some(p) = period else { return a };
-    let (pv, half) = (splat(p), splat(0.5 * p));
-    let abs = _mm256_andnot_pd(splat(-0.0), a);
-    if _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, half)) == 0b1111 {
-        return a;
+    // SAFETY: the only precondition of these intrinsics (register-only AVX and AVX2
+    // operations, no memory access) and of the helpers called is a CPU with AVX2, which the
+    // caller guarantees (this function's contract).
+    unsafe {
+        let Some(p) = period else { return a };
+        let (pv, half) = (splat(p), splat(0.5 * p));
+        let abs = _mm256_andnot_pd(splat(-0.0), a);
+        if _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, half)) == 0b1111 {
+            return a;
+        }
+        // NaN fails the comparison, so it takes the scalar path too.
+        if _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(abs, pv)) != 0b1111 {
+            return from_array(to_array(a).map(|v| wrap(v, p)));
+        }
+        let up = _mm256_blendv_pd(
+            a,
+            _mm256_add_pd(a, pv),
+            _mm256_cmp_pd::<_CMP_LE_OQ>(a, _mm256_sub_pd(splat(0.0), half)),
+        );
+        _mm256_blendv_pd(up, _mm256_sub_pd(a, pv), _mm256_cmp_pd::<_CMP_GE_OQ>(a, half))
     }
-    // NaN fails the comparison, so it takes the scalar path too.
-    if _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(abs, pv)) != 0b1111 {
-        return from_array(to_array(a).map(|v| wrap(v, p)));
-    }
-    let up = _mm256_blendv_pd(
-        a,
-        _mm256_add_pd(a, pv),
-        _mm256_cmp_pd::<_CMP_LE_OQ>(a, _mm256_sub_pd(splat(0.0), half)),
-    );
-    _mm256_blendv_pd(up, _mm256_sub_pd(a, pv), _mm256_cmp_pd::<_CMP_GE_OQ>(a, half))
 }
 
 /// The repulsion function lane by lane: `Repulsion::alpha_bounded` or `alpha_paper`, same
@@ -80,27 +85,32 @@ pub(crate) unsafe fn wrap_lanes(a: __m256d, period: Option<Real>) -> __m256d {
 /// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
 #[inline(always)]
 pub(crate) unsafe fn alpha_lanes<const PAPER: bool>(rep: &Repulsion, s: __m256d) -> __m256d {
-    let (r, rt, big_r) = (splat(rep.r), splat(rep.r_top), splat(rep.big_r));
-    let (middle, near) = if PAPER {
-        let one = splat(1.0);
-        let m = _mm256_sub_pd(
-            _mm256_div_pd(one, _mm256_sub_pd(s, r)),
-            _mm256_div_pd(one, _mm256_sub_pd(big_r, r)),
-        );
-        // `f64::min(m, cap)` is the cap for a NaN m: minpd returns its second operand then.
-        (_mm256_min_pd(m, splat(rep.alpha_max)), splat(rep.alpha_max))
-    } else {
-        let m = _mm256_mul_pd(
-            _mm256_div_pd(
-                _mm256_sub_pd(big_r, s),
-                _mm256_mul_pd(_mm256_sub_pd(s, rt), _mm256_sub_pd(big_r, r)),
-            ),
-            _mm256_sub_pd(r, rt),
-        );
-        (m, splat(1.0))
-    };
-    let a = _mm256_blendv_pd(middle, near, _mm256_cmp_pd::<_CMP_LE_OQ>(s, r));
-    _mm256_blendv_pd(a, splat(0.0), _mm256_cmp_pd::<_CMP_GT_OQ>(s, big_r))
+    // SAFETY: the only precondition of these intrinsics (register-only AVX and AVX2
+    // operations, no memory access) and of the helpers called is a CPU with AVX2, which the
+    // caller guarantees (this function's contract).
+    unsafe {
+        let (r, rt, big_r) = (splat(rep.r), splat(rep.r_top), splat(rep.big_r));
+        let (middle, near) = if PAPER {
+            let one = splat(1.0);
+            let m = _mm256_sub_pd(
+                _mm256_div_pd(one, _mm256_sub_pd(s, r)),
+                _mm256_div_pd(one, _mm256_sub_pd(big_r, r)),
+            );
+            // `f64::min(m, cap)` is the cap for a NaN m: minpd returns its second operand then.
+            (_mm256_min_pd(m, splat(rep.alpha_max)), splat(rep.alpha_max))
+        } else {
+            let m = _mm256_mul_pd(
+                _mm256_div_pd(
+                    _mm256_sub_pd(big_r, s),
+                    _mm256_mul_pd(_mm256_sub_pd(s, rt), _mm256_sub_pd(big_r, r)),
+                ),
+                _mm256_sub_pd(r, rt),
+            );
+            (m, splat(1.0))
+        };
+        let a = _mm256_blendv_pd(middle, near, _mm256_cmp_pd::<_CMP_LE_OQ>(s, r));
+        _mm256_blendv_pd(a, splat(0.0), _mm256_cmp_pd::<_CMP_GT_OQ>(s, big_r))
+    }
 }
 
 /// Up to [`WIDTH`] values in lanes (missing lanes 0).
@@ -139,25 +149,30 @@ pub(crate) unsafe fn terms<const D: usize>(
     period: Option<Real>,
     mu: __m256d,
 ) -> Terms<D> {
-    let speed = splat(g.speed);
-    let to_target = wrap_lanes(_mm256_sub_pd(w, splat(w_star)), period);
-    let mut ux = [splat(0.0); D];
-    let mut phi = [splat(0.0); D];
-    let mut dot = splat(0.0);
-    for d in 0..D {
-        phi[d] = _mm256_sub_pd(x[d], f[d]);
-        let kphi = _mm256_mul_pd(splat(g.k[d]), phi[d]);
-        ux[d] = _mm256_sub_pd(_mm256_mul_pd(df[d], speed), kphi);
-        // nalgebra's dot: the products summed from the first.
-        let p = _mm256_mul_pd(kphi, df[d]);
-        dot = if d == 0 { p } else { _mm256_add_pd(dot, p) };
+    // SAFETY: the only precondition of these intrinsics (register-only AVX and AVX2
+    // operations, no memory access) and of the helpers called is a CPU with AVX2, which the
+    // caller guarantees (this function's contract).
+    unsafe {
+        let speed = splat(g.speed);
+        let to_target = wrap_lanes(_mm256_sub_pd(w, splat(w_star)), period);
+        let mut ux = [splat(0.0); D];
+        let mut phi = [splat(0.0); D];
+        let mut dot = splat(0.0);
+        for d in 0..D {
+            phi[d] = _mm256_sub_pd(x[d], f[d]);
+            let kphi = _mm256_mul_pd(splat(g.k[d]), phi[d]);
+            ux[d] = _mm256_sub_pd(_mm256_mul_pd(df[d], speed), kphi);
+            // nalgebra's dot: the products summed from the first.
+            let p = _mm256_mul_pd(kphi, df[d]);
+            dot = if d == 0 { p } else { _mm256_add_pd(dot, p) };
+        }
+        let repulsion = _mm256_mul_pd(splat(g.kw * g.d), mu);
+        let uw = _mm256_add_pd(
+            _mm256_add_pd(_mm256_sub_pd(speed, _mm256_mul_pd(splat(g.c * g.kw), to_target)), repulsion),
+            dot,
+        );
+        Terms { ux, uw, repulsion, phi }
     }
-    let repulsion = _mm256_mul_pd(splat(g.kw * g.d), mu);
-    let uw = _mm256_add_pd(
-        _mm256_add_pd(_mm256_sub_pd(speed, _mm256_mul_pd(splat(g.c * g.kw), to_target)), repulsion),
-        dot,
-    );
-    Terms { ux, uw, repulsion, phi }
 }
 
 /// [`crate::integrate::euler_update`] lane by lane: (x + u_x dt, wrap(w + wrap(dt u_w))), and a
@@ -173,15 +188,20 @@ pub(crate) unsafe fn euler_update<const D: usize>(
     dt: Real,
     period: Option<Real>,
 ) -> ([__m256d; D], __m256d, __m256d) {
-    let dtv = splat(dt);
-    let dw = wrap_lanes(_mm256_mul_pd(dtv, uw), period);
-    let w = wrap_lanes(_mm256_add_pd(w, dw), period);
-    // v - v is 0 for every finite v, NaN otherwise.
-    let mut probe = _mm256_sub_pd(w, w);
-    let x: [__m256d; D] = std::array::from_fn(|d| {
-        let xd = _mm256_add_pd(x[d], _mm256_mul_pd(ux[d], dtv));
-        probe = _mm256_add_pd(probe, _mm256_sub_pd(xd, xd));
-        xd
-    });
-    (x, w, _mm256_cmp_pd::<_CMP_NEQ_UQ>(probe, splat(0.0)))
+    // SAFETY: the only precondition of these intrinsics (register-only AVX and AVX2
+    // operations, no memory access) and of the helpers called is a CPU with AVX2, which the
+    // caller guarantees (this function's contract).
+    unsafe {
+        let dtv = splat(dt);
+        let dw = wrap_lanes(_mm256_mul_pd(dtv, uw), period);
+        let w = wrap_lanes(_mm256_add_pd(w, dw), period);
+        // v - v is 0 for every finite v, NaN otherwise.
+        let mut probe = _mm256_sub_pd(w, w);
+        let x: [__m256d; D] = std::array::from_fn(|d| {
+            let xd = _mm256_add_pd(x[d], _mm256_mul_pd(ux[d], dtv));
+            probe = _mm256_add_pd(probe, _mm256_sub_pd(xd, xd));
+            xd
+        });
+        (x, w, _mm256_cmp_pd::<_CMP_NEQ_UQ>(probe, splat(0.0)))
+    }
 }

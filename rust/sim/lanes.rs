@@ -82,24 +82,28 @@ unsafe fn pushes<const PAPER: bool>(
     n: usize,
     valid: &[__m256d; 2],
 ) -> [__m256d; 2] {
-    // Lane selectors: (i0, i1, i2, i3) as 2-bit fields, lowest first.
-    let low = push::<PAPER>(
-        rep,
-        _mm256_permute4x64_pd::<0b01_00_00_00>(w),
-        _mm256_permute4x64_pd::<0b10_11_10_01>(w),
-        period,
-    );
-    let high = if n > 3 {
-        push::<PAPER>(
+    // SAFETY: AVX and AVX2 instructions and `push`, which asks no more: the caller guarantees
+    // AVX2 (this function's contract).
+    unsafe {
+        // Lane selectors: (i0, i1, i2, i3) as 2-bit fields, lowest first.
+        let low = push::<PAPER>(
             rep,
-            _mm256_permute4x64_pd::<0b00_00_10_01>(w),
-            _mm256_permute4x64_pd::<0b00_00_11_11>(w),
+            _mm256_permute4x64_pd::<0b01_00_00_00>(w),
+            _mm256_permute4x64_pd::<0b10_11_10_01>(w),
             period,
-        )
-    } else {
-        splat(0.0)
-    };
-    [_mm256_and_pd(low, valid[0]), _mm256_and_pd(high, valid[1])]
+        );
+        let high = if n > 3 {
+            push::<PAPER>(
+                rep,
+                _mm256_permute4x64_pd::<0b00_00_10_01>(w),
+                _mm256_permute4x64_pd::<0b00_00_11_11>(w),
+                period,
+            )
+        } else {
+            splat(0.0)
+        };
+        [_mm256_and_pd(low, valid[0]), _mm256_and_pd(high, valid[1])]
+    }
 }
 
 /// mu_i of every lane from the pair pushes: robot i receives +push from the pairs (i, k) and
@@ -117,27 +121,32 @@ unsafe fn pair_sums<const PAPER: bool>(
     if n < 2 {
         return splat(0.0);
     }
-    let [p, q] = pushes::<PAPER>(rep, w, period, n, valid);
-    // Partners in ascending order: robot 0 gets p01, p02, p03; robot 1 -p01, p12, p13;
-    // robot 2 -p02, -p12, p23; robot 3 -p03, -p13, -p23.
-    let first = _mm256_xor_pd(_mm256_permute4x64_pd::<0b10_01_00_00>(p), negate([false, true, true, true]));
-    let second = _mm256_xor_pd(
-        _mm256_blend_pd::<0b1000>(
-            _mm256_permute4x64_pd::<0b11_11_11_01>(p),
-            _mm256_permute4x64_pd::<0b00_00_00_00>(q),
-        ),
-        negate([false, false, true, true]),
-    );
-    let third = _mm256_xor_pd(
-        _mm256_blend_pd::<0b0001>(
-            _mm256_permute4x64_pd::<0b01_01_00_00>(q),
-            _mm256_permute4x64_pd::<0b10_10_10_10>(p),
-        ),
-        negate([false, false, false, true]),
-    );
-    // The final + 0 turns a sum of -0 terms into the +0 that `pair_sums` leaves when it skips
-    // zero terms; it changes no other value.
-    _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(first, second), third), splat(0.0))
+    // SAFETY: AVX and AVX2 instructions and `pushes`, which asks no more: the caller
+    // guarantees AVX2 (this function's contract).
+    unsafe {
+        let [p, q] = pushes::<PAPER>(rep, w, period, n, valid);
+        // Partners in ascending order: robot 0 gets p01, p02, p03; robot 1 -p01, p12, p13;
+        // robot 2 -p02, -p12, p23; robot 3 -p03, -p13, -p23.
+        let first =
+            _mm256_xor_pd(_mm256_permute4x64_pd::<0b10_01_00_00>(p), negate([false, true, true, true]));
+        let second = _mm256_xor_pd(
+            _mm256_blend_pd::<0b1000>(
+                _mm256_permute4x64_pd::<0b11_11_11_01>(p),
+                _mm256_permute4x64_pd::<0b00_00_00_00>(q),
+            ),
+            negate([false, false, true, true]),
+        );
+        let third = _mm256_xor_pd(
+            _mm256_blend_pd::<0b0001>(
+                _mm256_permute4x64_pd::<0b01_01_00_00>(q),
+                _mm256_permute4x64_pd::<0b10_10_10_10>(p),
+            ),
+            negate([false, false, false, true]),
+        );
+        // The final + 0 turns a sum of -0 terms into the +0 that `pair_sums` leaves when it skips
+        // zero terms; it changes no other value.
+        _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(first, second), third), splat(0.0))
+    }
 }
 
 /// Runs `steps` Euler steps of the `n <= WIDTH` robots of `state` under `field` (`path` is its
@@ -158,11 +167,16 @@ pub(crate) unsafe fn run<const D: usize, P: Path<D> + ?Sized, R: Recorder>(
     every: u64,
     frames: &mut R,
 ) -> Done {
-    match field.repulsion.kind {
-        RepulsionKind::Bounded => {
-            run_with::<D, false, P, R>(field, path, state, dt, step, steps, every, frames)
+    // SAFETY: `run_with` asks what this function does (AVX2), which the caller guarantees.
+    unsafe {
+        match field.repulsion.kind {
+            RepulsionKind::Bounded => {
+                run_with::<D, false, P, R>(field, path, state, dt, step, steps, every, frames)
+            }
+            RepulsionKind::Paper => {
+                run_with::<D, true, P, R>(field, path, state, dt, step, steps, every, frames)
+            }
         }
-        RepulsionKind::Paper => run_with::<D, true, P, R>(field, path, state, dt, step, steps, every, frames),
     }
 }
 
@@ -193,12 +207,14 @@ unsafe fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Re
     let mut phase = step % every;
     let mut finite = true;
     for _ in 0..steps {
-        let mu = pair_sums::<PAPER>(&rep, w, period, n, &pairs);
+        // SAFETY: the CPU has AVX2 (this function's contract), all `pair_sums` asks.
+        let mu = unsafe { pair_sums::<PAPER>(&rep, w, period, n, &pairs) };
         let mut wl = [0.0; LANES];
         wl[..WIDTH].copy_from_slice(&to_array(w));
         let (f, df) = path.eval_lanes_inline(&wl);
         let (f, df) = (simd::coordinates(&f[..WIDTH]), simd::coordinates(&df[..WIDTH]));
-        let law = simd::terms(&g, &x, w, &f, &df, target.w_star, period, mu);
+        // SAFETY: as above, for `simd::terms`.
+        let law = unsafe { simd::terms(&g, &x, w, &f, &df, target.w_star, period, mu) };
         let (ux, uw, repulsion, phi) = (law.ux, law.uw, law.repulsion, law.phi);
         if phase == 0 {
             let (xs, ps) = (x.map(to_array), phi.map(to_array));
@@ -217,7 +233,8 @@ unsafe fn run_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Re
             phase = 0;
         }
         let probe;
-        (x, w, probe) = simd::euler_update(&x, w, &ux, uw, dt, period);
+        // SAFETY: as above, for `simd::euler_update`.
+        (x, w, probe) = unsafe { simd::euler_update(&x, w, &ux, uw, dt, period) };
         target.w_star = target.advanced(dt);
         step += 1;
         // Padding lanes do not count.
@@ -464,7 +481,8 @@ unsafe fn groups_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R:
     let mut phase = step % every;
     let mut finite = true;
     for _ in 0..steps {
-        let mu = group_sums::<PAPER>(&rep, &w, n, period, &in_last);
+        // SAFETY: the CPU has AVX2 (this function's contract), all `group_sums` asks.
+        let mu = unsafe { group_sums::<PAPER>(&rep, &w, n, period, &in_last) };
         for c in 0..groups.div_ceil(2) {
             let (h, pair) = (2 * c, 2 * c + 1 < groups);
             let mut wl = [0.0; LANES];
@@ -476,7 +494,8 @@ unsafe fn groups_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R:
             for (k, h) in (h..groups.min(h + 2)).enumerate() {
                 let lanes = k * WIDTH..(k + 1) * WIDTH;
                 let (f, df) = (simd::coordinates(&f[lanes.clone()]), simd::coordinates(&df[lanes]));
-                let law = simd::terms(&g, &x[h], w[h], &f, &df, target.w_star, period, mu[h]);
+                // SAFETY: as above, for `simd::terms`.
+                let law = unsafe { simd::terms(&g, &x[h], w[h], &f, &df, target.w_star, period, mu[h]) };
                 (ux[h], uw[h]) = (law.ux, law.uw);
                 if phase == 0 {
                     let (wa, ra) = (to_array(w[h]), to_array(law.repulsion));
@@ -507,7 +526,8 @@ unsafe fn groups_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R:
         let mut bad = splat(0.0);
         for h in 0..groups {
             let probe;
-            (x[h], w[h], probe) = simd::euler_update(&x[h], w[h], &ux[h], uw[h], dt, period);
+            // SAFETY: as above, for `simd::euler_update`.
+            (x[h], w[h], probe) = unsafe { simd::euler_update(&x[h], w[h], &ux[h], uw[h], dt, period) };
             // Padding lanes do not count.
             bad = _mm256_or_pd(bad, if h + 1 == groups { _mm256_and_pd(probe, robots_last) } else { probe });
         }
@@ -579,10 +599,11 @@ mod tests {
         }
         for kind in [RepulsionKind::Bounded, RepulsionKind::Paper] {
             let rep = Repulsion::new(kind, 0.15, 0.05, 0.45, 10.0).unwrap();
-            // SAFETY: as above.
             if kind == RepulsionKind::Paper {
+                // SAFETY: as above.
                 same_bits(|s| unsafe { alpha_lanes::<true>(&rep, s) }, |s| rep.alpha(s));
             } else {
+                // SAFETY: as above.
                 same_bits(|s| unsafe { alpha_lanes::<false>(&rep, s) }, |s| rep.alpha(s));
             }
         }
