@@ -117,10 +117,10 @@ macro_rules! vectorized_fn {
                 fn avx2($($arg: $ty),*) -> $ret {
                     body($($arg),*)
                 }
-                if std::arch::is_x86_feature_detected!("avx2") {
+                if $crate::simd::available() {
                     // SAFETY: `avx2` is safe code whose only precondition is its
                     // `#[target_feature]`: that the CPU has AVX2, which
-                    // `is_x86_feature_detected!` has just checked.
+                    // `simd::available` has just checked.
                     return unsafe { avx2($($arg),*) };
                 }
             }

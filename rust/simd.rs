@@ -17,9 +17,16 @@ use std::arch::x86_64::*;
 /// f64 lanes of one AVX2 vector.
 pub(crate) const WIDTH: usize = 4;
 
-/// Whether this CPU has AVX2 (the functions here and their callers need it).
+/// Whether the vectorised (AVX2) code runs: when this CPU has AVX2 (the functions here and
+/// their callers need it) and the environment variable `PLATOON_SIMD` is not `0`, `off` or
+/// `scalar` (read once). Every vectorised loop has a scalar twin with the same bits; CI runs
+/// the tests both ways.
 pub(crate) fn available() -> bool {
-    std::arch::is_x86_feature_detected!("avx2")
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| {
+        let off = matches!(std::env::var("PLATOON_SIMD").as_deref(), Ok("0" | "off" | "scalar"));
+        !off && std::arch::is_x86_feature_detected!("avx2")
+    })
 }
 
 /// `v` in every lane (a plain copy: one broadcast instruction once inlined into AVX2 code, and
