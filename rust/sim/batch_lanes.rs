@@ -213,12 +213,16 @@ impl<const N: usize> Summaries<N> {
             err = _mm256_max_pd(_mm256_sqrt_pd(sq), err);
         }
         // Ranks by w (total order, ties by index): rank_i = #{k < i: w_k <= w_i} + #{k > i: w_k < w_i}.
-        let keys: [__m256i; N] = std::array::from_fn(|i| {
+        // (Plain loops, not `array::from_fn`: its closures are not AVX2 code, so the intrinsics
+        // in them would be calls.)
+        let mut keys = [_mm256_setzero_si256(); N];
+        for i in 0..N {
             let b = _mm256_castpd_si256(w[i]);
             let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), b);
-            _mm256_xor_si256(b, _mm256_and_si256(neg, _mm256_set1_epi64x(i64::MAX)))
-        });
-        let rank: [__m256i; N] = std::array::from_fn(|i| {
+            keys[i] = _mm256_xor_si256(b, _mm256_and_si256(neg, _mm256_set1_epi64x(i64::MAX)));
+        }
+        let mut rank = [_mm256_setzero_si256(); N];
+        for i in 0..N {
             let mut r = _mm256_set1_epi64x(i as i64);
             for k in 0..N {
                 if k < i {
@@ -227,20 +231,19 @@ impl<const N: usize> Summaries<N> {
                     r = _mm256_sub_epi64(r, _mm256_cmpgt_epi64(keys[i], keys[k]));
                 }
             }
-            r
-        });
+            rank[i] = r;
+        }
         // The gaps between neighbours in w order (and across the seam on a closed path, then
         // the first largest dropped), their error from d_opt, smallest and largest.
         let (mut gap_err, mut gap_min, mut gap_max) = (splat(0.0), splat(Real::NAN), splat(Real::NAN));
         if N >= 2 {
-            let sorted: [__m256d; N] = std::array::from_fn(|j| {
-                let mut s = splat(0.0);
+            let mut sorted = [splat(0.0); N];
+            for (j, s) in sorted.iter_mut().enumerate() {
                 for i in 0..N {
                     let at = _mm256_castsi256_pd(_mm256_cmpeq_epi64(rank[i], _mm256_set1_epi64x(j as i64)));
-                    s = _mm256_blendv_pd(s, w[i], at);
+                    *s = _mm256_blendv_pd(*s, w[i], at);
                 }
-                s
-            });
+            }
             let mut gaps = [splat(0.0); MAX_ROBOTS];
             for j in 1..N {
                 gaps[j - 1] = _mm256_sub_pd(sorted[j], sorted[j - 1]);
