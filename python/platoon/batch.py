@@ -34,9 +34,9 @@ VARIABLE = (
     "target.w0", "robots.seed", "robots.x", "robots.w",
 )  # fmt: skip
 #: Whether batches may step small platoons four rollouts per vector lane set (the same bits
-#: as rollout by rollout, tested). Off by default for now: on the reference sweep the lane
-#: kernel (``sim/batch_lanes.rs``) measured slower than the per-rollout AVX2 loop.
-_LANES = False
+#: as rollout by rollout, tested; ``sim/batch_lanes.rs``). On: on the reference sweep it is
+#: several times faster than stepping rollout by rollout. Tests turn it off to compare.
+_LANES = True
 SUMMARY_FIELDS = (
     "final_path_error", "tail_path_error", "final_gap_min", "final_gap_max", "max_gap_error",
     "order_settled", "converged_at", "w_rate", "duration",
@@ -291,8 +291,12 @@ def _check_arrays(base: Scenario, vary: Mapping[str, Any], cols: Mapping[str, np
             )
             dd = col("D", c.D)
             key = np.column_stack([spacing, dd])
-            uniq, inverse = np.unique(key, axis=0, return_inverse=True)
-            inverse = inverse.reshape(-1)
+            if {"d_opt", "r", "r_top", "R", "D"} & set(cols):
+                uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+                inverse = inverse.reshape(-1)
+            else:
+                # One row repeated: np.unique's sort of B rows would cost more than the rest.
+                uniq, inverse = key[:1], np.zeros(b, dtype=np.intp)
             slopes = np.array(
                 [_alpha_slope(c.repulsion, u[0], u[1], u[2], u[3], c.alpha_max) for u in uniq]
             )[inverse]
