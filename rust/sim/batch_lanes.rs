@@ -202,16 +202,18 @@ impl<const N: usize> Summaries<N> {
         w_star: __m256d,
         phi: &[[__m256d; D]; N],
     ) {
-        // max over robots of |phi| (nalgebra's norm: the squares summed from the first).
-        let mut err = splat(0.0);
+        // max over robots of |phi| (nalgebra's norm: the squares summed from the first), as the
+        // square root of the largest square, as the scalar recorder takes it.
+        let mut err_sq = splat(0.0);
         for p in phi {
             let mut sq = _mm256_mul_pd(p[0], p[0]);
             for c in &p[1..] {
                 sq = _mm256_add_pd(sq, _mm256_mul_pd(*c, *c));
             }
             // f64::max(acc, e): the accumulator where e is NaN, as maxpd's second operand.
-            err = _mm256_max_pd(_mm256_sqrt_pd(sq), err);
+            err_sq = _mm256_max_pd(sq, err_sq);
         }
+        let err = _mm256_sqrt_pd(err_sq);
         // Ranks by w (total order, ties by index): rank_i = #{k < i: w_k <= w_i} + #{k > i: w_k < w_i}.
         // (Plain loops, not `array::from_fn`: its closures are not AVX2 code, so the intrinsics
         // in them would be calls.)

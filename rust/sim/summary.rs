@@ -146,7 +146,9 @@ impl Recorder for SummaryRecorder {
         let spec = self.spec;
         let (t, w) = (row.t, row.w);
         let n = w.len();
-        let err = row.phi.iter().map(|e| e.norm()).fold(0.0, Real::max);
+        // max_i |phi_i| as sqrt(max_i |phi_i|^2): sqrt is correctly rounded, so monotone, and
+        // NaNs drop out of the max either way; one square root per row, not one per robot.
+        let err = row.phi.iter().map(|e| e.norm_squared()).fold(0.0, Real::max).sqrt();
         self.measure_gaps(w);
         let gap_err = self.gaps.iter().map(|g| (g - spec.d_opt).abs()).fold(0.0, Real::max);
         if err < spec.tol_path && gap_err < spec.tol_gap {
@@ -160,25 +162,29 @@ impl Recorder for SummaryRecorder {
         self.gap_max = self.gaps.iter().copied().fold(Real::NAN, Real::max);
         if self.row >= self.first_tail {
             self.tail_err = if self.row == self.first_tail { err } else { self.tail_err.max(err) };
-            // Who follows whom (closed paths) or the order itself (open paths).
-            self.follow.clear();
-            match spec.period {
-                Some(_) => {
-                    self.follow.resize(n, 0);
-                    for k in 0..n {
-                        self.follow[self.order[k]] = self.order[(k + 1) % n];
+            // Who follows whom (closed paths) or the order itself (open paths); once unsettled
+            // it stays so, and the order need not be compared again.
+            let first = self.row == self.first_tail;
+            if first || self.settled {
+                self.follow.clear();
+                match spec.period {
+                    Some(_) => {
+                        self.follow.resize(n, 0);
+                        for k in 0..n {
+                            self.follow[self.order[k]] = self.order[(k + 1) % n];
+                        }
                     }
+                    None => self.follow.extend_from_slice(&self.order),
                 }
-                None => self.follow.extend_from_slice(&self.order),
             }
             let rel = w.iter().map(|wi| wi - row.w_star);
-            if self.row == self.first_tail {
+            if first {
                 self.t_tail = t;
                 self.reference.clone_from(&self.follow);
                 self.rel_prev = rel.collect();
                 self.rel_sum = vec![0.0; n];
             } else {
-                self.settled &= self.follow == self.reference;
+                self.settled = self.settled && self.follow == self.reference;
                 for (i, r) in rel.enumerate() {
                     let d = r - self.rel_prev[i];
                     self.rel_sum[i] += spec.period.map_or(d, |p| wrap(d, p));
