@@ -292,10 +292,22 @@ impl<const N: usize> Summaries<N> {
         if self.row >= self.first_tail {
             let first = self.row == self.first_tail;
             self.tail_err = if first { err } else { _mm256_max_pd(err, self.tail_err) };
-            let ranks: [[i64; WIDTH]; N] = rank.map(|r| std::mem::transmute::<__m256i, [i64; WIDTH]>(r));
+            // order_code in lanes: each rank (relative to robot 0's on a closed path, then
+            // rem_euclid(N), the ranks' differences being within +-N) in 3 bits.
             let closed = self.period.is_some();
+            let mut code = _mm256_setzero_si256();
+            for i in 0..N {
+                let mut r = rank[i];
+                if closed {
+                    r = _mm256_sub_epi64(r, rank[0]);
+                    let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), r);
+                    r = _mm256_add_epi64(r, _mm256_and_si256(neg, _mm256_set1_epi64x(N as i64)));
+                }
+                code = _mm256_or_si256(code, _mm256_sllv_epi64(r, _mm256_set1_epi64x(3 * i as i64)));
+            }
+            let codes = std::mem::transmute::<__m256i, [i64; WIDTH]>(code);
             for l in 0..WIDTH {
-                let code = order_code(&std::array::from_fn::<i64, N, _>(|i| ranks[i][l]), closed);
+                let code = codes[l] as u32;
                 if first {
                     self.reference[l] = code;
                 } else {
