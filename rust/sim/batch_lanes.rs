@@ -202,23 +202,29 @@ impl<const N: usize> Summaries<N> {
         w_star: __m256d,
         phi: &[[__m256d; D]; N],
     ) {
-        // max over robots of |phi| (nalgebra's norm: the squares summed from the first).
-        let mut err = splat(0.0);
+        // max over robots of |phi| (nalgebra's norm: the squares summed from the first), as the
+        // square root of the largest square, as the scalar recorder takes it.
+        let mut err_sq = splat(0.0);
         for p in phi {
             let mut sq = _mm256_mul_pd(p[0], p[0]);
             for c in &p[1..] {
                 sq = _mm256_add_pd(sq, _mm256_mul_pd(*c, *c));
             }
             // f64::max(acc, e): the accumulator where e is NaN, as maxpd's second operand.
-            err = _mm256_max_pd(_mm256_sqrt_pd(sq), err);
+            err_sq = _mm256_max_pd(sq, err_sq);
         }
+        let err = _mm256_sqrt_pd(err_sq);
         // Ranks by w (total order, ties by index): rank_i = #{k < i: w_k <= w_i} + #{k > i: w_k < w_i}.
-        let keys: [__m256i; N] = std::array::from_fn(|i| {
+        // (Plain loops, not `array::from_fn`: its closures are not AVX2 code, so the intrinsics
+        // in them would be calls.)
+        let mut keys = [_mm256_setzero_si256(); N];
+        for i in 0..N {
             let b = _mm256_castpd_si256(w[i]);
             let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), b);
-            _mm256_xor_si256(b, _mm256_and_si256(neg, _mm256_set1_epi64x(i64::MAX)))
-        });
-        let rank: [__m256i; N] = std::array::from_fn(|i| {
+            keys[i] = _mm256_xor_si256(b, _mm256_and_si256(neg, _mm256_set1_epi64x(i64::MAX)));
+        }
+        let mut rank = [_mm256_setzero_si256(); N];
+        for i in 0..N {
             let mut r = _mm256_set1_epi64x(i as i64);
             for k in 0..N {
                 if k < i {
@@ -227,20 +233,19 @@ impl<const N: usize> Summaries<N> {
                     r = _mm256_sub_epi64(r, _mm256_cmpgt_epi64(keys[i], keys[k]));
                 }
             }
-            r
-        });
+            rank[i] = r;
+        }
         // The gaps between neighbours in w order (and across the seam on a closed path, then
         // the first largest dropped), their error from d_opt, smallest and largest.
         let (mut gap_err, mut gap_min, mut gap_max) = (splat(0.0), splat(Real::NAN), splat(Real::NAN));
         if N >= 2 {
-            let sorted: [__m256d; N] = std::array::from_fn(|j| {
-                let mut s = splat(0.0);
+            let mut sorted = [splat(0.0); N];
+            for (j, s) in sorted.iter_mut().enumerate() {
                 for i in 0..N {
                     let at = _mm256_castsi256_pd(_mm256_cmpeq_epi64(rank[i], _mm256_set1_epi64x(j as i64)));
-                    s = _mm256_blendv_pd(s, w[i], at);
+                    *s = _mm256_blendv_pd(*s, w[i], at);
                 }
-                s
-            });
+            }
             let mut gaps = [splat(0.0); MAX_ROBOTS];
             for j in 1..N {
                 gaps[j - 1] = _mm256_sub_pd(sorted[j], sorted[j - 1]);
@@ -287,10 +292,22 @@ impl<const N: usize> Summaries<N> {
         if self.row >= self.first_tail {
             let first = self.row == self.first_tail;
             self.tail_err = if first { err } else { _mm256_max_pd(err, self.tail_err) };
-            let ranks: [[i64; WIDTH]; N] = rank.map(|r| std::mem::transmute::<__m256i, [i64; WIDTH]>(r));
+            // order_code in lanes: each rank (relative to robot 0's on a closed path, then
+            // rem_euclid(N), the ranks' differences being within +-N) in 3 bits.
             let closed = self.period.is_some();
+            let mut code = _mm256_setzero_si256();
+            for i in 0..N {
+                let mut r = rank[i];
+                if closed {
+                    r = _mm256_sub_epi64(r, rank[0]);
+                    let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), r);
+                    r = _mm256_add_epi64(r, _mm256_and_si256(neg, _mm256_set1_epi64x(N as i64)));
+                }
+                code = _mm256_or_si256(code, _mm256_sllv_epi64(r, _mm256_set1_epi64x(3 * i as i64)));
+            }
+            let codes = std::mem::transmute::<__m256i, [i64; WIDTH]>(code);
             for l in 0..WIDTH {
-                let code = order_code(&std::array::from_fn::<i64, N, _>(|i| ranks[i][l]), closed);
+                let code = codes[l] as u32;
                 if first {
                     self.reference[l] = code;
                 } else {
