@@ -151,6 +151,49 @@ impl<const D: usize> Field<D> {
         }
     }
 
+    /// The terms a recorded row holds, for every robot at (x, w): the repulsion term Kw D mu
+    /// into `repulsion` (n values) and the path error phi into `phi` (n * D, robot i's at
+    /// `i * D`), the same bits as [`Field::velocities`] gives them, without the velocities
+    /// (nor their arrays). `hood` is the velocity arrays' neighbourhood, prepared as there.
+    #[allow(clippy::too_many_arguments)]
+    pub fn row_terms(
+        &self,
+        x: &[Vector<D>],
+        w: &[Real],
+        w_star: Real,
+        hood: &mut Neighborhood,
+        repulsion: &mut [Real],
+        phi: &mut [Real],
+        parallel: bool,
+    ) {
+        let (n, period, path) = (w.len(), self.period(), &*self.path);
+        assert!(x.len() == n && repulsion.len() == n && phi.len() == n * D);
+        hood.prepare(w, period, &self.repulsion, parallel);
+        let hood = &*hood;
+        let block = |b: usize, rep: &mut [Real], phi: &mut [Real]| {
+            let i0 = b * LANES;
+            let (f, df) = path.eval_lanes(&lanes_of(w, i0));
+            for j in 0..rep.len() {
+                let (i, mu) = (i0 + j, hood.sum(i0 + j));
+                let (_, _, r, e) = self.terms(x[i], w[i], f[j], df[j], w_star, period, mu);
+                rep[j] = r;
+                phi[j * D..(j + 1) * D].copy_from_slice(e.as_slice());
+            }
+        };
+        if parallel {
+            repulsion
+                .par_chunks_mut(LANES)
+                .zip(phi.par_chunks_mut(LANES * D))
+                .enumerate()
+                .with_min_len(PAR_CHUNK / LANES)
+                .for_each(|(b, (r, p))| block(b, r, p));
+        } else {
+            for (b, (r, p)) in repulsion.chunks_mut(LANES).zip(phi.chunks_mut(LANES * D)).enumerate() {
+                block(b, r, p);
+            }
+        }
+    }
+
     /// One robot's (u_x, u_w, Kw D mu, phi) at its (x, w), given f(w) and f'(w), the target
     /// w* and its repulsion sum mu: the DGVF law, written once for every stepping loop.
     #[inline(always)]

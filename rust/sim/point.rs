@@ -375,7 +375,9 @@ where
             integrator: spec.integrator,
             dt: spec.dt,
             step: 0,
-            vel: Velocities::new(n),
+            // Allocated on first use (`sized`): sorted Euler steps, and rows recorded into a
+            // recorder's slots, never need them.
+            vel: Velocities::default(),
             vel_valid: false,
             rk4: if spec.integrator == Integrator::Rk4 { Rk4Scratch::new(n) } else { Rk4Scratch::default() },
             sorted: SortedPlatoon::default(),
@@ -464,6 +466,7 @@ where
         }
         if !self.vel_valid {
             let (s, field, vel) = (&self.state, &self.field, &mut self.vel);
+            sized(vel, s.w.len());
             self.pool
                 .run(self.parallel, |parallel| field.velocities(&s.x, &s.w, s.target.w_star, vel, parallel));
             self.vel_valid = true;
@@ -620,6 +623,7 @@ where
         if sortable {
             return self.steps_sorted(path, steps, every, frames);
         }
+        sized(&mut self.vel, self.state.w.len());
         for _ in 0..steps {
             if !self.vel_valid {
                 let s = &self.state;
@@ -712,6 +716,7 @@ where
                 // The state stepped from and its terms, in robot order (`state` holds them
                 // until `unsort`), for the recorder's `record`.
                 then = Then::Record;
+                sized(vel, n);
                 let (x, w, repulsion, phi) = (&mut state.x, &mut state.w, &mut vel.repulsion, &mut vel.phi);
                 Some(Scatter::new(Sink::Arrays { x, w, repulsion, phi }, n))
             };
@@ -907,9 +912,55 @@ where
     }
 
     /// Records the current state as one row.
+    ///
+    /// After sorted steps, the sorted storage is freed first (the next steps sort the robots
+    /// again: the same order, the same bits), and a recorder with slots gets the row's terms
+    /// written straight into them, without the velocity arrays: a large run's last row costs
+    /// the row and the neighbourhood, not two more copies of the platoon.
     pub fn snapshot<R: Recorder>(&mut self, frames: &mut R) {
+        if self.hood_stale {
+            let (order, start) = self.sorted.order();
+            self.vel.hood.adopt(order, start);
+            self.hood_stale = false;
+            self.sorted = SortedPlatoon::default();
+        }
+        let n = self.state.w.len();
+        if !self.vel_valid {
+            if let Some(slots) = frames.slots(n, D) {
+                // SAFETY: `slots` has room for n * D, n, n and n * D values past the rows
+                // recorded, each written below before `commit`, and nothing else meanwhile.
+                let (x, w, repulsion, phi) = unsafe {
+                    (
+                        std::slice::from_raw_parts_mut(slots.x, n * D),
+                        std::slice::from_raw_parts_mut(slots.w, n),
+                        std::slice::from_raw_parts_mut(slots.repulsion, n),
+                        std::slice::from_raw_parts_mut(slots.phi, n * D),
+                    )
+                };
+                let (s, field, hood) = (&self.state, &self.field, &mut self.vel.hood);
+                for (to, from) in x.chunks_exact_mut(D).zip(&s.x) {
+                    to.copy_from_slice(from.as_slice());
+                }
+                w.copy_from_slice(&s.w);
+                self.pool.run(self.parallel, |parallel| {
+                    field.row_terms(&s.x, &s.w, s.target.w_star, hood, repulsion, phi, parallel)
+                });
+                // SAFETY: every value of the slots is written.
+                unsafe { frames.commit(self.step as Real * self.dt, s.target.w_star) };
+                return;
+            }
+        }
         self.ensure_velocities();
         self.record(frames);
+    }
+}
+
+/// Sizes velocity arrays for `n` robots if they are not (they are allocated on first use),
+/// keeping their neighbourhood.
+fn sized<const D: usize>(vel: &mut Velocities<D>, n: usize) {
+    if vel.uw.len() != n {
+        let hood = std::mem::take(&mut vel.hood);
+        *vel = Velocities { hood, ..Velocities::new(n) };
     }
 }
 
