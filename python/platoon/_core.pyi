@@ -83,6 +83,19 @@ class Simulation:
         `snapshot`, the final state as one more row)."""
     def snapshot(self) -> dict[str, NDArray[np.float64]]:
         """The current state as one recorded row."""
+    def advance_into(
+        self,
+        steps: int,
+        record_every: int,
+        out: dict[str, NDArray[np.float64]],
+        row: int,
+        snapshot: bool = False,
+    ) -> int:
+        """`advance` recording into `out` (float64 arrays t, x, w, w_star, repulsion,
+        path_error, C-ordered, with room for the rows) from row `row` on; returns the number
+        of rows written."""
+    def snapshot_into(self, out: dict[str, NDArray[np.float64]], row: int) -> int:
+        """`snapshot` into row `row` of `out` (as for `advance_into`); returns 1."""
 
 def alpha(
     kind: Literal["bounded", "paper"],

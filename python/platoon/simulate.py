@@ -23,7 +23,7 @@ from . import _core
 from .config import Scenario, as_scenario
 from .config._checks import check_allocation
 from .errors import ConfigError, PlatoonWarning, SimulationError, SimulationInterrupted
-from .trajectory import ARRAYS, FRAMES, Trajectory, atomic_write, write_error
+from .trajectory import FRAMES, Trajectory, atomic_write, write_error
 
 #: Most robot-steps per chunk: large enough that the per-call overhead vanishes.
 CHUNK_ROBOT_STEPS = 2_000_000
@@ -225,9 +225,9 @@ def recording_bytes(scenario: Scenario) -> int:
 
 
 def check_memory(scenario: Scenario, *, streamed: bool) -> None:
-    """Refuses, before anything runs, a run whose recording kept in memory (twice: the
-    chunks and their concatenation) cannot fit in this machine's memory."""
-    nbytes = 2 * recording_bytes(scenario)
+    """Refuses, before anything runs, a run whose recording kept in memory cannot fit in
+    this machine's memory (a robot run's twice: its chunks and their concatenation)."""
+    nbytes = recording_bytes(scenario) * (1 if scenario.robot_mode is None else 2)
     if streamed or nbytes < 1 << 26:  # 64 MB: no need to ask the machine (it costs 20 us)
         return
     rows = math.ceil(scenario.steps / scenario.record_every) + 1
@@ -263,14 +263,17 @@ def _simulate(
     n, total, every = scenario.n_robots, scenario.steps, scenario.record_every
     chunk = max(1, CHUNK_ROBOT_STEPS // max(n, 1))
     show = progress if progress is not None else n * total >= PROGRESS_ROBOT_STEPS
+    if stream_to is None and total <= chunk and n * total <= FAST_ROBOT_STEPS and not show:
+        # A tiny run (milliseconds): one call, no interrupt handler (two signal.signal calls
+        # would add a tenth to a 3-robot run), no bar.
+        rows = sim.advance(total, every, snapshot=True)
+        return Trajectory._of_run(scenario, rows, sim.coordination_gain, True)
     sink: _Sink = (
         _StreamSink(Path(stream_to), scenario, sim.coordination_gain)
         if stream_to is not None
-        else _MemorySink()
+        else _MemorySink(scenario)
     )
     if total <= chunk and n * total <= FAST_ROBOT_STEPS and not show:
-        # A tiny run (milliseconds): one call, no interrupt handler (two signal.signal calls
-        # would add a tenth to a 3-robot run), no bar.
         sink.append(sim.advance(total, every, snapshot=True))
         return sink.trajectory(scenario, sim, complete=True)
     bar = progress_bar(show, total, scenario.name)
@@ -281,14 +284,14 @@ def _simulate(
             while done < total and not stop.requested:
                 todo = min(todo, total - done)
                 start = time.perf_counter()
-                sink.append(sim.advance(todo, every))
+                sink.advance(sim, todo, every)
                 took = time.perf_counter() - start
                 done += todo
                 bar.update(todo)
                 todo = _next_chunk(todo, took, chunk)
         finally:
             bar.close()
-        sink.append(sim.snapshot())
+        sink.snapshot(sim)
         if stop.requested:
             raise SimulationInterrupted(sink.trajectory(scenario, sim, complete=done == total))
     return sink.trajectory(scenario, sim, complete=True)
@@ -410,25 +413,48 @@ class _Sink:
     def append(self, rows: dict[str, np.ndarray]) -> None:
         raise NotImplementedError
 
+    def advance(self, sim: Any, steps: int, every: int) -> None:
+        """Advances ``sim`` by ``steps``, keeping the rows it records."""
+        self.append(sim.advance(steps, every))
+
+    def snapshot(self, sim: Any) -> None:
+        """Keeps ``sim``'s current state as one more row."""
+        self.append(sim.snapshot())
+
     def trajectory(self, scenario: Scenario, sim: Any, *, complete: bool) -> Trajectory:
         raise NotImplementedError
 
 
 class _MemorySink(_Sink):
-    """Keeps the chunks and concatenates them once at the end."""
+    """The run's arrays, allocated once for all its rows (their pages are taken as rows are
+    written) and filled in place by the core: no chunk is copied, nothing concatenated."""
 
-    def __init__(self) -> None:
-        self.parts: list[dict[str, np.ndarray]] = []
+    def __init__(self, scenario: Scenario) -> None:
+        rows = math.ceil(scenario.steps / scenario.record_every) + 1
+        n, d = scenario.n_robots, scenario.dim
+        self.arrays = {
+            "t": np.empty(rows), "x": np.empty((rows, n, d)), "w": np.empty((rows, n)),
+            "w_star": np.empty(rows), "repulsion": np.empty((rows, n)),
+            "path_error": np.empty((rows, n, d)),
+        }  # fmt: skip
+        self.rows = 0
 
     def append(self, rows: dict[str, np.ndarray]) -> None:
-        self.parts.append(rows)
+        k = len(rows["t"])
+        for name, a in self.arrays.items():
+            a[self.rows : self.rows + k] = rows[name]
+        self.rows += k
+
+    def advance(self, sim: Any, steps: int, every: int) -> None:
+        self.rows += sim.advance_into(steps, every, self.arrays, self.rows)
+
+    def snapshot(self, sim: Any) -> None:
+        self.rows += sim.snapshot_into(self.arrays, self.rows)
 
     def trajectory(self, scenario: Scenario, sim: Any, *, complete: bool) -> Trajectory:
-        parts = self.parts
-        if len(parts) == 1:
-            arrays = parts[0]
-        else:
-            arrays = {name: np.concatenate([p[name] for p in parts]) for name in ARRAYS}
+        k, arrays = self.rows, self.arrays
+        if k < len(arrays["t"]):  # an interrupted run: the rows written
+            arrays = {name: a[:k] for name, a in arrays.items()}
         return Trajectory._of_run(scenario, arrays, sim.coordination_gain, complete)
 
 

@@ -52,7 +52,7 @@ impl PyBatch {
         summary: Option<Bound<'_, PyDict>>,
         threads: Option<usize>,
     ) -> PyResult<Self> {
-        let base = sim.spec().clone();
+        let base = sim.spec(columns.py())?;
         let (n, dim) = (base.w0.len(), base.path.dim());
         let mut cols: Vec<(String, Vec<f64>, usize)> = Vec::new();
         let mut b: Option<usize> = None;

@@ -119,7 +119,8 @@ impl PyRobotSimulation {
         stall: bool,
         threads: Option<usize>,
     ) -> PyResult<Self> {
-        let n = planner.spec().w0.len();
+        let py = poses.py();
+        let n = planner.robot_count();
         let (flat, _) = array_vec("robots.pose", &poses, &[Some(n), Some(3)])?;
         let poses = flat.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
         let (obstacles, obstacle_flags): (Vec<_>, Vec<_>) = obstacles
@@ -167,7 +168,7 @@ impl PyRobotSimulation {
             }
         };
         let spec = RobotSimSpec {
-            planner: planner.spec().clone(),
+            planner: planner.spec(py)?,
             poses,
             obstacles,
             obstacle_flags,

@@ -4,10 +4,14 @@ use super::convert::{array_vec, shaped};
 use super::guarded;
 use super::path::PyPath;
 use crate::integrate::Integrator;
+use crate::math::Real;
 use crate::repulsion::RepulsionKind;
-use crate::sim::{AnyPointSim, Frames, PointSimSpec};
+use crate::sim::point::Slots;
+use crate::sim::{AnyPointSim, Frames, PointSimSpec, Recorder, Row};
 use crate::CoreError;
-use numpy::{IntoPyArray, PyReadonlyArrayDyn};
+use numpy::{
+    IntoPyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -15,7 +19,19 @@ use pyo3::types::PyDict;
 #[pyclass(name = "Simulation", module = "platoon._core")]
 pub struct PySimulation {
     sim: AnyPointSim,
+    /// The spec, without its `x0` and `w0` where `initial` holds them.
     spec: PointSimSpec,
+    /// The initial x and w when they came as arrays nobody can write (a scenario's): kept
+    /// by reference, not copied (a copy is 24 bytes a robot in 2-D, for the life of the run).
+    initial: Option<(Py<PyArrayDyn<f64>>, Py<PyArrayDyn<f64>>)>,
+}
+
+/// Whether `a` is a C-ordered array that owns its values and is not writeable: one that
+/// nothing changes (short of setting its flag back).
+fn frozen(a: &Bound<'_, PyArrayDyn<f64>>) -> PyResult<bool> {
+    Ok(a.is_c_contiguous()
+        && a.getattr("base")?.is_none()
+        && !a.getattr("flags")?.getattr("writeable")?.extract::<bool>()?)
 }
 
 fn frames_to_dict<'py>(py: Python<'py>, f: Frames) -> PyResult<Bound<'py, PyDict>> {
@@ -30,6 +46,118 @@ fn frames_to_dict<'py>(py: Python<'py>, f: Frames) -> PyResult<Bound<'py, PyDict
     Ok(out)
 }
 
+/// The six arrays of a recording, in order.
+const ARRAYS: [&str; 6] = ["t", "x", "w", "w_star", "repulsion", "path_error"];
+
+/// Rows recorded straight into caller-owned arrays (numpy's, of [`ARRAYS`]' shapes), from
+/// row `row` on: no buffer of the core's, nothing to copy into numpy afterwards.
+struct RowsInto<'a> {
+    robots: usize,
+    dim: usize,
+    row: usize,
+    /// `t`, `x`, `w`, `w_star`, `repulsion`, `path_error`, flat, row-major.
+    out: [&'a mut [Real]; 6],
+}
+
+impl RowsInto<'_> {
+    fn set<const D: usize>(&mut self, row: &Row<'_, D>) {
+        let (n, r) = (self.robots, self.row);
+        let [t, x, w, w_star, repulsion, phi] = &mut self.out;
+        t[r] = row.t;
+        w_star[r] = row.w_star;
+        w[r * n..(r + 1) * n].copy_from_slice(row.w);
+        repulsion[r * n..(r + 1) * n].copy_from_slice(row.repulsion);
+        for (to, from) in x[r * n * D..(r + 1) * n * D].chunks_exact_mut(D).zip(row.x) {
+            to.copy_from_slice(from.as_slice());
+        }
+        for (to, from) in phi[r * n * D..(r + 1) * n * D].chunks_exact_mut(D).zip(row.phi) {
+            to.copy_from_slice(from.as_slice());
+        }
+        self.row += 1;
+    }
+}
+
+impl Recorder for RowsInto<'_> {
+    fn record<const D: usize>(&mut self, row: &Row<'_, D>) {
+        self.set(row);
+    }
+
+    fn slots(&mut self, n: usize, dim: usize) -> Option<Slots> {
+        assert!(n == self.robots && dim == self.dim);
+        let r = self.row;
+        // Index the row's first value (checked: the arrays hold it), then point past it.
+        let [_, x, w, _, repulsion, phi] = &mut self.out;
+        let _ = (
+            &x[(r + 1) * n * dim - 1],
+            &w[(r + 1) * n - 1],
+            &repulsion[(r + 1) * n - 1],
+            &phi[(r + 1) * n * dim - 1],
+        );
+        Some(Slots {
+            x: x[r * n * dim..].as_mut_ptr(),
+            w: w[r * n..].as_mut_ptr(),
+            repulsion: repulsion[r * n..].as_mut_ptr(),
+            phi: phi[r * n * dim..].as_mut_ptr(),
+        })
+    }
+
+    unsafe fn commit(&mut self, t: Real, w_star: Real) {
+        let r = self.row;
+        self.out[0][r] = t;
+        self.out[3][r] = w_star;
+        self.row += 1;
+    }
+}
+
+/// Write guards on the six arrays of `out` (a dict of [`ARRAYS`]), each float64, C-ordered and
+/// shaped (rows, N, dim), (rows, N) or (rows,) for `n` robots in `d` dimensions, with room for
+/// `rows` rows from row `row`.
+fn out_arrays<'py>(
+    out: &Bound<'py, PyDict>,
+    n: usize,
+    d: usize,
+    row: usize,
+    rows: usize,
+) -> PyResult<Vec<PyReadwriteArrayDyn<'py, f64>>> {
+    let mut guards = Vec::with_capacity(ARRAYS.len());
+    for key in ARRAYS {
+        let field = format!("out.{key}");
+        let value = out.get_item(key)?.ok_or_else(|| CoreError::invalid(&field, "is required"))?;
+        let arr = value
+            .cast::<PyArrayDyn<f64>>()
+            .map_err(|_| CoreError::invalid(&field, "must be a float64 numpy array"))?;
+        let tail: &[usize] = match key {
+            "x" | "path_error" => &[n, d],
+            "w" | "repulsion" => &[n],
+            _ => &[],
+        };
+        let shape = arr.shape().to_vec();
+        if shape.len() != 1 + tail.len() || shape[1..] != *tail || row + rows > shape[0] {
+            let want = format!("needs shape (>= {}, {tail:?}), got {shape:?}", row + rows);
+            return Err(CoreError::invalid(&field, want).into());
+        }
+        guards.push(arr.try_readwrite()?);
+    }
+    if out.len() != ARRAYS.len() {
+        return Err(CoreError::invalid("out", format!("needs exactly {}", ARRAYS.join(", "))).into());
+    }
+    Ok(guards)
+}
+
+/// The slices of `guards` (from [`out_arrays`]) as a recorder from row `row`.
+fn into<'a>(
+    guards: &'a mut [PyReadwriteArrayDyn<'_, f64>],
+    n: usize,
+    d: usize,
+    row: usize,
+) -> PyResult<RowsInto<'a>> {
+    let not_contiguous = || PyErr::from(CoreError::invalid("out", "arrays must be C-contiguous"));
+    let mut slices = guards.iter_mut().map(|g| g.as_slice_mut().map_err(|_| not_contiguous()));
+    let mut next = || slices.next().expect("six arrays");
+    let out = [next()?, next()?, next()?, next()?, next()?, next()?];
+    Ok(RowsInto { robots: n, dim: d, row, out })
+}
+
 impl PySimulation {
     /// The core simulation.
     pub(crate) fn inner(&self) -> &AnyPointSim {
@@ -37,8 +165,18 @@ impl PySimulation {
     }
 
     /// The validated spec it was built from.
-    pub(crate) fn spec(&self) -> &PointSimSpec {
-        &self.spec
+    pub(crate) fn spec(&self, py: Python<'_>) -> PyResult<PointSimSpec> {
+        let mut spec = self.spec.clone();
+        if let Some((x0, w0)) = &self.initial {
+            spec.x0 = x0.bind(py).readonly().as_slice()?.to_vec();
+            spec.w0 = w0.bind(py).readonly().as_slice()?.to_vec();
+        }
+        Ok(spec)
+    }
+
+    /// Robots in the platoon.
+    pub(crate) fn robot_count(&self) -> usize {
+        self.sim.robots()
     }
 
     /// The path's period (closed paths).
@@ -75,6 +213,11 @@ impl PySimulation {
         alpha_max: f64,
         threads: Option<usize>,
     ) -> PyResult<Self> {
+        let initial = if frozen(&x0)? && frozen(&w0)? {
+            Some(((*x0).clone().unbind(), (*w0).clone().unbind()))
+        } else {
+            None
+        };
         let (w0, _) = array_vec("robots.w", &w0, &[None])?;
         let (x0, _) = array_vec("robots.x", &x0, &[Some(w0.len()), Some(path.path.dim())])?;
         let (k, _) = array_vec("control.k", &k, &[None])?;
@@ -98,7 +241,12 @@ impl PySimulation {
             alpha_max,
             threads,
         };
-        Ok(PySimulation { sim: guarded(|| spec.build())?, spec })
+        let sim = guarded(|| spec.build())?;
+        let mut spec = spec;
+        if initial.is_some() {
+            (spec.x0, spec.w0) = (Vec::new(), Vec::new());
+        }
+        Ok(PySimulation { sim, spec, initial })
     }
 
     /// Robots in the platoon.
@@ -153,6 +301,56 @@ impl PySimulation {
             })
         })?;
         frames_to_dict(py, frames)
+    }
+
+    /// [`PySimulation::advance`] recording into `out` (a dict of float64 arrays `t`, `x`, `w`,
+    /// `w_star`, `repulsion`, `path_error`, with room for the rows) from row `row` on: no copy
+    /// of the rows. Returns the number of rows written.
+    #[pyo3(signature = (steps, record_every, out, row, snapshot = false))]
+    fn advance_into(
+        &mut self,
+        py: Python<'_>,
+        steps: u64,
+        record_every: u64,
+        out: Bound<'_, PyDict>,
+        row: usize,
+        snapshot: bool,
+    ) -> PyResult<usize> {
+        if record_every == 0 {
+            return Err(CoreError::invalid("record_every", "must be >= 1").into());
+        }
+        let start = self.sim.steps_done();
+        let rows = ((start + steps).div_ceil(record_every) - start.div_ceil(record_every)) as usize
+            + snapshot as usize;
+        let (n, d) = (self.sim.robots(), self.sim.dim());
+        let mut guards = out_arrays(&out, n, d, row, rows)?;
+        let mut rec = into(&mut guards, n, d, row)?;
+        let sim = &mut self.sim;
+        py.detach(|| {
+            guarded(|| {
+                sim.advance(steps, record_every, &mut rec)?;
+                if snapshot {
+                    sim.snapshot(&mut rec);
+                }
+                Ok::<_, CoreError>(())
+            })
+        })?;
+        Ok(rec.row - row)
+    }
+
+    /// [`PySimulation::snapshot`] into row `row` of `out` (as for `advance_into`); returns 1.
+    fn snapshot_into(&mut self, py: Python<'_>, out: Bound<'_, PyDict>, row: usize) -> PyResult<usize> {
+        let (n, d) = (self.sim.robots(), self.sim.dim());
+        let mut guards = out_arrays(&out, n, d, row, 1)?;
+        let mut rec = into(&mut guards, n, d, row)?;
+        let sim = &mut self.sim;
+        py.detach(|| {
+            guarded(|| {
+                sim.snapshot(&mut rec);
+                Ok::<_, CoreError>(())
+            })
+        })?;
+        Ok(1)
     }
 
     /// The current state as one recorded row.
