@@ -23,8 +23,11 @@ pub struct PySimulation {
     spec: PointSimSpec,
     /// The initial x and w when they came as arrays nobody can write (a scenario's): kept
     /// by reference, not copied (a copy is 24 bytes a robot in 2-D, for the life of the run).
-    initial: Option<(Py<PyArrayDyn<f64>>, Py<PyArrayDyn<f64>>)>,
+    initial: Option<Initial>,
 }
+
+/// A simulation's initial x and w, by reference.
+type Initial = (Py<PyArrayDyn<f64>>, Py<PyArrayDyn<f64>>);
 
 /// Whether `a` is a C-ordered array that owns its values and is not writeable: one that
 /// nothing changes (short of setting its flag back).
