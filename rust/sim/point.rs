@@ -1699,7 +1699,9 @@ mod tests {
                 if every == 1 {
                     assert!(scalar.1.path_error.iter().any(|v| v.is_nan()), "{n} robots: no NaN recorded");
                 }
-                for (lanes, groups) in [(true, false), (true, true)] {
+                // The lanes only where they run (not with PLATOON_SIMD=0, CI's scalar pass).
+                let lanes = if lanes::available() { vec![(true, false), (true, true)] } else { vec![] };
+                for (lanes, groups) in lanes {
                     let got = run(lanes, groups);
                     let label = format!("{n} robots, every {every}, groups {groups}");
                     assert_eq!(got.0, scalar.0, "{label}");
