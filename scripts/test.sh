@@ -23,6 +23,8 @@ python -m pip install -q --upgrade pip
 python -m pip install -q "maturin>=1.9.4,<2"
 echo "== cargo test (pure Rust, no Python)"
 cargo test --quiet
+echo "== cargo test on the scalar twins of the vectorised loops (PLATOON_SIMD=0)"
+PLATOON_SIMD=0 cargo test --quiet
 echo "== cargo clippy"
 cargo clippy --quiet --all-targets --features python -- -D warnings
 cargo fmt --check
