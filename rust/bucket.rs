@@ -271,7 +271,10 @@ mod tests {
     fn sorts_every_kind_of_platoon_like_a_comparison_sort() {
         let mut seed = 11u64;
         let mut scratch = Scratch::default();
-        for n in [0usize, 1, 2, 3, 7, 64, 1000, 4099] {
+        // Miri runs some 10^4 times slower: the small sizes there.
+        let sizes: &[usize] =
+            if cfg!(miri) { &[0, 1, 2, 3, 7, 64] } else { &[0, 1, 2, 3, 7, 64, 1000, 4099] };
+        for &n in sizes {
             for case in 0..6 {
                 let mut w: Vec<Real> = (0..n)
                     .map(|i| match case {

@@ -202,19 +202,22 @@ impl<T> Shared<T> {
 mod tests {
     use super::*;
 
+    /// Rounds of the phase test (fewer under Miri, which runs some 10^4 times slower).
+    const ROUNDS: usize = if cfg!(miri) { 20 } else { 2000 };
+
     fn pool(threads: usize) -> rayon::ThreadPool {
         rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap()
     }
 
     #[test]
     fn every_thread_sees_what_the_others_did_before_the_barrier() {
-        for threads in [1, 2, 3, 5] {
+        for threads in if cfg!(miri) { vec![1, 3] } else { vec![1, 2, 3, 5] } {
             let slots: Vec<AtomicUsize> = (0..threads).map(|_| 0.into()).collect();
             let leader_total = Exclusive::new(0usize);
             let barrier = SpinBarrier::new(threads);
             pool(threads).install(|| {
                 broadcast(&barrier, |k| {
-                    for round in 1..=2000usize {
+                    for round in 1..=ROUNDS {
                         slots[k].store(round * (k + 1), Ordering::Relaxed);
                         barrier.wait();
                         let sum: usize = slots.iter().map(|s| s.load(Ordering::Relaxed)).sum();
@@ -255,7 +258,7 @@ mod tests {
 
     #[test]
     fn threads_write_disjoint_parts_of_a_shared_array() {
-        let (threads, n) = (4, 10_000);
+        let (threads, n) = (4, if cfg!(miri) { 1000 } else { 10_000 });
         let mut v = vec![0usize; n];
         let cursor = Cursor::new(0);
         let shared = Shared::new(v.as_mut_ptr());
