@@ -202,161 +202,177 @@ impl<const N: usize> Summaries<N> {
         w_star: __m256d,
         phi: &[[__m256d; D]; N],
     ) {
-        // max over robots of |phi| (nalgebra's norm: the squares summed from the first), as the
-        // square root of the largest square, as the scalar recorder takes it.
-        let mut err_sq = splat(0.0);
-        for p in phi {
-            let mut sq = _mm256_mul_pd(p[0], p[0]);
-            for c in &p[1..] {
-                sq = _mm256_add_pd(sq, _mm256_mul_pd(*c, *c));
-            }
-            // f64::max(acc, e): the accumulator where e is NaN, as maxpd's second operand.
-            err_sq = _mm256_max_pd(sq, err_sq);
-        }
-        let err = _mm256_sqrt_pd(err_sq);
-        // Ranks by w (total order, ties by index): rank_i = #{k < i: w_k <= w_i} + #{k > i: w_k < w_i}.
-        // (Plain loops, not `array::from_fn`: its closures are not AVX2 code, so the intrinsics
-        // in them would be calls.)
-        let mut keys = [_mm256_setzero_si256(); N];
-        for i in 0..N {
-            let b = _mm256_castpd_si256(w[i]);
-            let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), b);
-            keys[i] = _mm256_xor_si256(b, _mm256_and_si256(neg, _mm256_set1_epi64x(i64::MAX)));
-        }
-        let mut rank = [_mm256_setzero_si256(); N];
-        for i in 0..N {
-            let mut r = _mm256_set1_epi64x(i as i64);
-            for k in 0..N {
-                if k < i {
-                    r = _mm256_add_epi64(r, _mm256_cmpgt_epi64(keys[k], keys[i]));
-                } else if k > i {
-                    r = _mm256_sub_epi64(r, _mm256_cmpgt_epi64(keys[i], keys[k]));
+        // SAFETY: the intrinsics here are register-only AVX and AVX2 operations (no memory
+        // access), and `wrap_lanes` asks no more: their one precondition is a CPU with AVX2,
+        // which the caller guarantees (this function's contract). The `transmute` turns an
+        // `__m256i` into `[i64; WIDTH]`: the same 32 bytes, every bit pattern a valid value of
+        // both.
+        unsafe {
+            // max over robots of |phi| (nalgebra's norm: the squares summed from the first), as the
+            // square root of the largest square, as the scalar recorder takes it.
+            let mut err_sq = splat(0.0);
+            for p in phi {
+                let mut sq = _mm256_mul_pd(p[0], p[0]);
+                for c in &p[1..] {
+                    sq = _mm256_add_pd(sq, _mm256_mul_pd(*c, *c));
                 }
+                // f64::max(acc, e): the accumulator where e is NaN, as maxpd's second operand.
+                err_sq = _mm256_max_pd(sq, err_sq);
             }
-            rank[i] = r;
-        }
-        // The gaps between neighbours in w order (and across the seam on a closed path, then
-        // the first largest dropped), their error from d_opt, smallest and largest.
-        let (mut gap_err, mut gap_min, mut gap_max) = (splat(0.0), splat(Real::NAN), splat(Real::NAN));
-        if N >= 2 {
-            let mut sorted = [splat(0.0); N];
-            for (j, s) in sorted.iter_mut().enumerate() {
-                for i in 0..N {
-                    let at = _mm256_castsi256_pd(_mm256_cmpeq_epi64(rank[i], _mm256_set1_epi64x(j as i64)));
-                    *s = _mm256_blendv_pd(*s, w[i], at);
-                }
+            let err = _mm256_sqrt_pd(err_sq);
+            // Ranks by w (total order, ties by index): rank_i = #{k < i: w_k <= w_i} + #{k > i: w_k < w_i}.
+            // (Plain loops, not `array::from_fn`: its closures are not AVX2 code, so the intrinsics
+            // in them would be calls.)
+            let mut keys = [_mm256_setzero_si256(); N];
+            for i in 0..N {
+                let b = _mm256_castpd_si256(w[i]);
+                let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), b);
+                keys[i] = _mm256_xor_si256(b, _mm256_and_si256(neg, _mm256_set1_epi64x(i64::MAX)));
             }
-            let mut gaps = [splat(0.0); MAX_ROBOTS];
-            for j in 1..N {
-                gaps[j - 1] = _mm256_sub_pd(sorted[j], sorted[j - 1]);
-            }
-            let mut count = N - 1;
-            let mut dropped = [splat(0.0); MAX_ROBOTS];
-            if let Some(p) = self.period {
-                gaps[count] = _mm256_sub_pd(_mm256_add_pd(sorted[0], splat(p)), sorted[N - 1]);
-                count += 1;
-                // np.argmax: the first largest.
-                for k in 0..count {
-                    let mut first = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
-                    for j in 0..count {
-                        let beats = if j < k {
-                            _mm256_cmp_pd::<_CMP_GT_OQ>(gaps[k], gaps[j])
-                        } else if j > k {
-                            _mm256_cmp_pd::<_CMP_GE_OQ>(gaps[k], gaps[j])
-                        } else {
-                            continue;
-                        };
-                        first = _mm256_and_pd(first, beats);
+            let mut rank = [_mm256_setzero_si256(); N];
+            for i in 0..N {
+                let mut r = _mm256_set1_epi64x(i as i64);
+                for k in 0..N {
+                    if k < i {
+                        r = _mm256_add_epi64(r, _mm256_cmpgt_epi64(keys[k], keys[i]));
+                    } else if k > i {
+                        r = _mm256_sub_epi64(r, _mm256_cmpgt_epi64(keys[i], keys[k]));
                     }
-                    dropped[k] = first;
+                }
+                rank[i] = r;
+            }
+            // The gaps between neighbours in w order (and across the seam on a closed path, then
+            // the first largest dropped), their error from d_opt, smallest and largest.
+            let (mut gap_err, mut gap_min, mut gap_max) = (splat(0.0), splat(Real::NAN), splat(Real::NAN));
+            if N >= 2 {
+                let mut sorted = [splat(0.0); N];
+                for (j, s) in sorted.iter_mut().enumerate() {
+                    for i in 0..N {
+                        let at =
+                            _mm256_castsi256_pd(_mm256_cmpeq_epi64(rank[i], _mm256_set1_epi64x(j as i64)));
+                        *s = _mm256_blendv_pd(*s, w[i], at);
+                    }
+                }
+                let mut gaps = [splat(0.0); MAX_ROBOTS];
+                for j in 1..N {
+                    gaps[j - 1] = _mm256_sub_pd(sorted[j], sorted[j - 1]);
+                }
+                let mut count = N - 1;
+                let mut dropped = [splat(0.0); MAX_ROBOTS];
+                if let Some(p) = self.period {
+                    gaps[count] = _mm256_sub_pd(_mm256_add_pd(sorted[0], splat(p)), sorted[N - 1]);
+                    count += 1;
+                    // np.argmax: the first largest.
+                    for k in 0..count {
+                        let mut first = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+                        for j in 0..count {
+                            let beats = if j < k {
+                                _mm256_cmp_pd::<_CMP_GT_OQ>(gaps[k], gaps[j])
+                            } else if j > k {
+                                _mm256_cmp_pd::<_CMP_GE_OQ>(gaps[k], gaps[j])
+                            } else {
+                                continue;
+                            };
+                            first = _mm256_and_pd(first, beats);
+                        }
+                        dropped[k] = first;
+                    }
+                }
+                gap_err = splat(0.0);
+                (gap_min, gap_max) = (splat(Real::INFINITY), splat(Real::NEG_INFINITY));
+                for k in 0..count {
+                    let g = gaps[k];
+                    let e = _mm256_andnot_pd(splat(-0.0), _mm256_sub_pd(g, self.d_opt));
+                    gap_err = _mm256_max_pd(_mm256_blendv_pd(e, splat(0.0), dropped[k]), gap_err);
+                    gap_min = _mm256_min_pd(_mm256_blendv_pd(g, splat(Real::INFINITY), dropped[k]), gap_min);
+                    gap_max =
+                        _mm256_max_pd(_mm256_blendv_pd(g, splat(Real::NEG_INFINITY), dropped[k]), gap_max);
                 }
             }
-            gap_err = splat(0.0);
-            (gap_min, gap_max) = (splat(Real::INFINITY), splat(Real::NEG_INFINITY));
-            for k in 0..count {
-                let g = gaps[k];
-                let e = _mm256_andnot_pd(splat(-0.0), _mm256_sub_pd(g, self.d_opt));
-                gap_err = _mm256_max_pd(_mm256_blendv_pd(e, splat(0.0), dropped[k]), gap_err);
-                gap_min = _mm256_min_pd(_mm256_blendv_pd(g, splat(Real::INFINITY), dropped[k]), gap_min);
-                gap_max = _mm256_max_pd(_mm256_blendv_pd(g, splat(Real::NEG_INFINITY), dropped[k]), gap_max);
-            }
-        }
-        let within = _mm256_and_pd(
-            _mm256_cmp_pd::<_CMP_LT_OQ>(err, self.tol_path),
-            _mm256_cmp_pd::<_CMP_LT_OQ>(gap_err, self.tol_gap),
-        );
-        let none = _mm256_cmp_pd::<_CMP_UNORD_Q>(self.candidate, self.candidate);
-        self.candidate =
-            _mm256_blendv_pd(splat(Real::NAN), _mm256_blendv_pd(self.candidate, splat(t), none), within);
-        (self.last_err, self.gap_err, self.gap_min, self.gap_max) = (err, gap_err, gap_min, gap_max);
-        if self.row >= self.first_tail {
-            let first = self.row == self.first_tail;
-            self.tail_err = if first { err } else { _mm256_max_pd(err, self.tail_err) };
-            // order_code in lanes: each rank (relative to robot 0's on a closed path, then
-            // rem_euclid(N), the ranks' differences being within +-N) in 3 bits.
-            let closed = self.period.is_some();
-            let mut code = _mm256_setzero_si256();
-            for i in 0..N {
-                let mut r = rank[i];
-                if closed {
-                    r = _mm256_sub_epi64(r, rank[0]);
-                    let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), r);
-                    r = _mm256_add_epi64(r, _mm256_and_si256(neg, _mm256_set1_epi64x(N as i64)));
+            let within = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_LT_OQ>(err, self.tol_path),
+                _mm256_cmp_pd::<_CMP_LT_OQ>(gap_err, self.tol_gap),
+            );
+            let none = _mm256_cmp_pd::<_CMP_UNORD_Q>(self.candidate, self.candidate);
+            self.candidate =
+                _mm256_blendv_pd(splat(Real::NAN), _mm256_blendv_pd(self.candidate, splat(t), none), within);
+            (self.last_err, self.gap_err, self.gap_min, self.gap_max) = (err, gap_err, gap_min, gap_max);
+            if self.row >= self.first_tail {
+                let first = self.row == self.first_tail;
+                self.tail_err = if first { err } else { _mm256_max_pd(err, self.tail_err) };
+                // order_code in lanes: each rank (relative to robot 0's on a closed path, then
+                // rem_euclid(N), the ranks' differences being within +-N) in 3 bits.
+                let closed = self.period.is_some();
+                let mut code = _mm256_setzero_si256();
+                for i in 0..N {
+                    let mut r = rank[i];
+                    if closed {
+                        r = _mm256_sub_epi64(r, rank[0]);
+                        let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), r);
+                        r = _mm256_add_epi64(r, _mm256_and_si256(neg, _mm256_set1_epi64x(N as i64)));
+                    }
+                    code = _mm256_or_si256(code, _mm256_sllv_epi64(r, _mm256_set1_epi64x(3 * i as i64)));
                 }
-                code = _mm256_or_si256(code, _mm256_sllv_epi64(r, _mm256_set1_epi64x(3 * i as i64)));
-            }
-            let codes = std::mem::transmute::<__m256i, [i64; WIDTH]>(code);
-            for l in 0..WIDTH {
-                let code = codes[l] as u32;
+                let codes = std::mem::transmute::<__m256i, [i64; WIDTH]>(code);
+                for l in 0..WIDTH {
+                    let code = codes[l] as u32;
+                    if first {
+                        self.reference[l] = code;
+                    } else {
+                        self.settled[l] &= code == self.reference[l];
+                    }
+                }
+                for i in 0..N {
+                    let rel = _mm256_sub_pd(w[i], w_star);
+                    if first {
+                        self.rel_sum[i] = splat(0.0);
+                    } else {
+                        let d = wrap_lanes(_mm256_sub_pd(rel, self.rel_prev[i]), self.period);
+                        self.rel_sum[i] = _mm256_add_pd(self.rel_sum[i], d);
+                    }
+                    self.rel_prev[i] = rel;
+                }
                 if first {
-                    self.reference[l] = code;
-                } else {
-                    self.settled[l] &= code == self.reference[l];
+                    self.t_tail = t;
                 }
             }
-            for i in 0..N {
-                let rel = _mm256_sub_pd(w[i], w_star);
-                if first {
-                    self.rel_sum[i] = splat(0.0);
-                } else {
-                    let d = wrap_lanes(_mm256_sub_pd(rel, self.rel_prev[i]), self.period);
-                    self.rel_sum[i] = _mm256_add_pd(self.rel_sum[i], d);
-                }
-                self.rel_prev[i] = rel;
-            }
-            if first {
-                self.t_tail = t;
-            }
+            self.t_last = t;
+            self.row += 1;
         }
-        self.t_last = t;
-        self.row += 1;
     }
 }
 
 /// alpha(s) with each lane's radii: `Repulsion::alpha_bounded` or `alpha_paper`, the same
 /// operations as `simd::alpha_lanes`.
+/// # Safety
+/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
 #[inline(always)]
 unsafe fn alpha<const D: usize>(p: &Params<D>, s: __m256d) -> __m256d {
-    let (r, rt, big_r) = (p.r, p.r_top, p.big_r);
-    let (middle, near) = if p.paper {
-        let one = splat(1.0);
-        let m = _mm256_sub_pd(
-            _mm256_div_pd(one, _mm256_sub_pd(s, r)),
-            _mm256_div_pd(one, _mm256_sub_pd(big_r, r)),
-        );
-        (_mm256_min_pd(m, p.alpha_max), p.alpha_max)
-    } else {
-        let m = _mm256_mul_pd(
-            _mm256_div_pd(
-                _mm256_sub_pd(big_r, s),
-                _mm256_mul_pd(_mm256_sub_pd(s, rt), _mm256_sub_pd(big_r, r)),
-            ),
-            _mm256_sub_pd(r, rt),
-        );
-        (m, splat(1.0))
-    };
-    let a = _mm256_blendv_pd(middle, near, _mm256_cmp_pd::<_CMP_LE_OQ>(s, r));
-    _mm256_blendv_pd(a, splat(0.0), _mm256_cmp_pd::<_CMP_GT_OQ>(s, big_r))
+    // SAFETY: the only precondition of these intrinsics (register-only AVX and AVX2
+    // operations, no memory access) is a CPU with AVX2, which the caller guarantees (this
+    // function's contract).
+    unsafe {
+        let (r, rt, big_r) = (p.r, p.r_top, p.big_r);
+        let (middle, near) = if p.paper {
+            let one = splat(1.0);
+            let m = _mm256_sub_pd(
+                _mm256_div_pd(one, _mm256_sub_pd(s, r)),
+                _mm256_div_pd(one, _mm256_sub_pd(big_r, r)),
+            );
+            (_mm256_min_pd(m, p.alpha_max), p.alpha_max)
+        } else {
+            let m = _mm256_mul_pd(
+                _mm256_div_pd(
+                    _mm256_sub_pd(big_r, s),
+                    _mm256_mul_pd(_mm256_sub_pd(s, rt), _mm256_sub_pd(big_r, r)),
+                ),
+                _mm256_sub_pd(r, rt),
+            );
+            (m, splat(1.0))
+        };
+        let a = _mm256_blendv_pd(middle, near, _mm256_cmp_pd::<_CMP_LE_OQ>(s, r));
+        _mm256_blendv_pd(a, splat(0.0), _mm256_cmp_pd::<_CMP_GT_OQ>(s, big_r))
+    }
 }
 
 /// What one lane set leaves per rollout: the step a lane went non-finite at, with its state
@@ -395,8 +411,12 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
             let mut terms = [[splat(0.0); MAX_ROBOTS]; MAX_ROBOTS];
             for i in 0..N {
                 for k in i + 1..N {
-                    let d = wrap_lanes(_mm256_sub_pd(ws[i], ws[k]), period);
-                    let a = alpha(p, _mm256_andnot_pd(splat(-0.0), d));
+                    // SAFETY: the CPU has AVX2 (this function's contract), all `wrap_lanes` and
+                    // `alpha` ask.
+                    let (d, a) = unsafe {
+                        let d = wrap_lanes(_mm256_sub_pd(ws[i], ws[k]), period);
+                        (d, alpha(p, _mm256_andnot_pd(splat(-0.0), d)))
+                    };
                     let dir =
                         _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, splat(0.0)));
                     let push = _mm256_mul_pd(a, dir);
@@ -436,7 +456,8 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
         let mut uw = [splat(0.0); N];
         let mut phi = [[splat(0.0); D]; N];
         for i in 0..N {
-            let to_target = wrap_lanes(_mm256_sub_pd(ws[i], wss), period);
+            // SAFETY: as above, for `wrap_lanes`.
+            let to_target = unsafe { wrap_lanes(_mm256_sub_pd(ws[i], wss), period) };
             let mut dot = splat(0.0);
             for d in 0..D {
                 phi[i][d] = _mm256_sub_pd(xs[i][d], f[i][d]);
@@ -453,7 +474,8 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
         }
         if phase == 0 {
             if let Some(s) = sums.as_deref_mut() {
-                s.record(step as Real * dt, &ws, wss, &phi);
+                // SAFETY: as above, for `Summaries::record`.
+                unsafe { s.record(step as Real * dt, &ws, wss, &phi) };
             }
         }
         phase += 1;
@@ -463,8 +485,10 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
         // euler_update: (x + u_x dt, wrap(w + wrap(dt u_w))); v - v is NaN for non-finite v.
         let mut probe = splat(0.0);
         for i in 0..N {
-            let dw = wrap_lanes(_mm256_mul_pd(dtv, uw[i]), period);
-            ws[i] = wrap_lanes(_mm256_add_pd(ws[i], dw), period);
+            // SAFETY: as above, for `wrap_lanes`.
+            let dw = unsafe { wrap_lanes(_mm256_mul_pd(dtv, uw[i]), period) };
+            // SAFETY: as above.
+            ws[i] = unsafe { wrap_lanes(_mm256_add_pd(ws[i], dw), period) };
             probe = _mm256_add_pd(probe, _mm256_sub_pd(ws[i], ws[i]));
             for d in 0..D {
                 let xd = _mm256_add_pd(xs[i][d], _mm256_mul_pd(ux[i][d], dtv));
@@ -473,7 +497,8 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
             }
         }
         // SharedTarget::advanced.
-        wss = wrap_lanes(_mm256_add_pd(wss, _mm256_mul_pd(dtv, p.speed)), period);
+        // SAFETY: as above, for `wrap_lanes`.
+        wss = unsafe { wrap_lanes(_mm256_add_pd(wss, _mm256_mul_pd(dtv, p.speed)), period) };
         step += 1;
         let bad = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NEQ_UQ>(probe, splat(0.0)));
         if bad != 0 {
