@@ -92,19 +92,36 @@ pub(crate) unsafe fn wrap_lanes(a: __m256d, period: Option<Real>) -> __m256d {
 /// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
 #[inline(always)]
 pub(crate) unsafe fn alpha_lanes<const PAPER: bool>(rep: &Repulsion, s: __m256d) -> __m256d {
+    let (r, rt, big_r, cap) = (splat(rep.r), splat(rep.r_top), splat(rep.big_r), splat(rep.alpha_max));
+    // SAFETY: the CPU has AVX2 (this function's contract), all `alpha_radii` asks.
+    unsafe { alpha_radii(PAPER, r, rt, big_r, cap, s) }
+}
+
+/// [`alpha_lanes`] with radii of each lane's own (r, r_top, R and the paper form's cap): the
+/// one vector form of alpha, which the batch's lanes (a rollout per lane) use too.
+/// # Safety
+/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+#[inline(always)]
+pub(crate) unsafe fn alpha_radii(
+    paper: bool,
+    r: __m256d,
+    rt: __m256d,
+    big_r: __m256d,
+    cap: __m256d,
+    s: __m256d,
+) -> __m256d {
     // SAFETY: the only precondition of these intrinsics (register-only AVX and AVX2
     // operations, no memory access) and of the helpers called is a CPU with AVX2, which the
     // caller guarantees (this function's contract).
     unsafe {
-        let (r, rt, big_r) = (splat(rep.r), splat(rep.r_top), splat(rep.big_r));
-        let (middle, near) = if PAPER {
+        let (middle, near) = if paper {
             let one = splat(1.0);
             let m = _mm256_sub_pd(
                 _mm256_div_pd(one, _mm256_sub_pd(s, r)),
                 _mm256_div_pd(one, _mm256_sub_pd(big_r, r)),
             );
             // `f64::min(m, cap)` is the cap for a NaN m: minpd returns its second operand then.
-            (_mm256_min_pd(m, splat(rep.alpha_max)), splat(rep.alpha_max))
+            (_mm256_min_pd(m, cap), cap)
         } else {
             let m = _mm256_mul_pd(
                 _mm256_div_pd(

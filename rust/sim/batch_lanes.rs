@@ -342,37 +342,13 @@ impl<const N: usize> Summaries<N> {
     }
 }
 
-/// alpha(s) with each lane's radii: `Repulsion::alpha_bounded` or `alpha_paper`, the same
-/// operations as `simd::alpha_lanes`.
+/// alpha(s) with each lane's radii ([`crate::simd::alpha_radii`]).
 /// # Safety
 /// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
 #[inline(always)]
 unsafe fn alpha<const D: usize>(p: &Params<D>, s: __m256d) -> __m256d {
-    // SAFETY: the only precondition of these intrinsics (register-only AVX and AVX2
-    // operations, no memory access) is a CPU with AVX2, which the caller guarantees (this
-    // function's contract).
-    unsafe {
-        let (r, rt, big_r) = (p.r, p.r_top, p.big_r);
-        let (middle, near) = if p.paper {
-            let one = splat(1.0);
-            let m = _mm256_sub_pd(
-                _mm256_div_pd(one, _mm256_sub_pd(s, r)),
-                _mm256_div_pd(one, _mm256_sub_pd(big_r, r)),
-            );
-            (_mm256_min_pd(m, p.alpha_max), p.alpha_max)
-        } else {
-            let m = _mm256_mul_pd(
-                _mm256_div_pd(
-                    _mm256_sub_pd(big_r, s),
-                    _mm256_mul_pd(_mm256_sub_pd(s, rt), _mm256_sub_pd(big_r, r)),
-                ),
-                _mm256_sub_pd(r, rt),
-            );
-            (m, splat(1.0))
-        };
-        let a = _mm256_blendv_pd(middle, near, _mm256_cmp_pd::<_CMP_LE_OQ>(s, r));
-        _mm256_blendv_pd(a, splat(0.0), _mm256_cmp_pd::<_CMP_GT_OQ>(s, big_r))
-    }
+    // SAFETY: the CPU has AVX2 (this function's contract), all `alpha_radii` asks.
+    unsafe { crate::simd::alpha_radii(p.paper, p.r, p.r_top, p.big_r, p.alpha_max, s) }
 }
 
 /// What one lane set leaves per rollout: the step a lane went non-finite at, with its state
