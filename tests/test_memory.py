@@ -18,8 +18,10 @@ N, STEPS = 2_000_000, 20
 #: Bytes a robot the run may take over its start: the two rows, the state, the sorted storage
 #: (and the counting sort's spare) or the last row's neighbourhood, and some margin; it took
 #: 340-360 when the rows were copied in the core, then concatenated, beside every array the
-#: core allocated at build.
-MOST_BYTES_PER_ROBOT = 200
+#: core allocated at build. Measured 155 in one CI run and 204 in the next on the same code:
+#: the random start's counting sort and descent lists allocate per thread, and what the
+#: allocator's thread arenas keep varies with how the threads shared the chunks.
+MOST_BYTES_PER_ROBOT = 260
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ru_maxrss reset is Linux's")
