@@ -23,6 +23,7 @@ import platoon
 from platoon import ConfigError
 from platoon.batch import SUMMARY_FIELDS
 from platoon.cli import main
+from platoon.properties import PROPERTY_FIELDS
 from platoon.sweeps import (
     Keep,
     Sweep,
@@ -296,7 +297,7 @@ def test_rows_equal_direct_batches_bit_for_bit(tmp_path):
             "robots.seed": {"range": [0, 4]},
         },
         chunk=7,  # chunks that straddle the two robot counts
-        keep=Keep(final=True, tail=0.3, tol_path=0.03),
+        keep=Keep(final=True, tail=0.3, tol_path=0.03, tol_rate=0.02),
     )
     res = platoon.sweep(sw, out=tmp_path / "s", progress=False)
     assert res.complete and res.computed == math.ceil(32 / 7) and not res.failed
@@ -310,9 +311,9 @@ def test_rows_equal_direct_batches_bit_for_bit(tmp_path):
         names = ("control.kw", "spacing.d_opt_deg", "robots.seed")
         scs = [_scenario(b, {n: cols[n][i].item() for n in names}) for i in rows]
         truth = platoon.simulate_batch(
-            scs, record="summary", tail=0.3, tol_path=0.03, progress=False
+            scs, record="summary", tail=0.3, tol_path=0.03, tol_rate=0.02, progress=False
         )
-        for f in SUMMARY_FIELDS:
+        for f in SUMMARY_FIELDS + PROPERTY_FIELDS:
             np.testing.assert_array_equal(_bits(cols[f][rows]), _bits(truth.summary[f]), err_msg=f)
         for i, r in enumerate(rows):
             kept = load_arrays(res.out, int(r))
@@ -374,6 +375,16 @@ def test_robot_mode_rows_equal_simulate_and_metrics(tmp_path):
         assert t.column("final_gap_min")[i].as_py() == min(s.final_gaps)
         assert t.column("order_settled")[i].as_py() == s.order_settled
         assert t.column("stalls")[i].as_py() == s.stalls
+        # The paper's claims, as platoon.metrics.properties measures them on the same run.
+        p = platoon.metrics.properties(traj)
+        for name, check in (("path", p.path), ("rate", p.rate), ("spacing", p.spacing),
+                            ("separation", p.separation_w), ("order", p.order)):  # fmt: skip
+            assert t.column(f"{name}_pass")[i].as_py() is check.passed, name
+        assert t.column("min_w_gap")[i].as_py() == p.min_w_gap
+        assert t.column("rate_error")[i].as_py() == p.rate.value
+        since = t.column("spacing_since")[i].as_py()
+        assert (p.spacing.since is None and math.isnan(since)) or since == p.spacing.since
+    assert t.schema.field("order_pass").type == "bool"
 
 
 def test_a_failing_chunk_is_recorded_and_the_rest_goes_on(tmp_path):
@@ -440,6 +451,18 @@ def test_resume_computes_only_what_is_missing(tmp_path):
     with pytest.raises(ConfigError) as err:
         platoon.sweep(other, out=tmp_path / "r", progress=False)
     assert err.value.field == "out" and "another sweep" in err.value.message
+    # The same sweep written by a version whose rows had other columns (before the paper's
+    # claims were columns) is not mixed with new rows.
+    import json
+
+    manifest = tmp_path / "r" / "manifest.json"
+    old = json.loads(manifest.read_text())
+    old["metrics"] = [m for m in old["metrics"] if m not in PROPERTY_FIELDS]
+    old["platoon"] = "0.0.1"
+    manifest.write_text(json.dumps(old))
+    with pytest.raises(ConfigError) as err:
+        platoon.sweep(sw, out=tmp_path / "r", progress=False)
+    assert err.value.field == "out" and "0.0.1" in err.value.message
 
 
 _KILL_SWEEP = """
@@ -530,6 +553,10 @@ def test_sweep_figure_cells_are_medians_over_seeds():
     assert grid[0, 0] == 2.0 and grid[0, 1] == np.inf and grid[1, 1] == 8.0
     frac, how = _metric_values(table, "order_settled")
     assert how == "mean" and _cell_stats(frac, cell, 4, how)[0] == pytest.approx(2 / 3)
+    # A pass/fail column with checks that did not apply (None): the fraction of those that did.
+    table["spacing_pass"] = np.array([True, None, False] + [True] * 9, dtype=object)
+    frac, how = _metric_values(table, "spacing_pass")
+    assert how == "mean" and _cell_stats(frac, cell, 4, how)[0] == pytest.approx(1 / 2)
     fig = sweep_figure(table, x="control.kw", y="control.D", metric=["converged_at", "converged"])
     assert len(fig.axes) == 4  # two heat maps, two colour bars
     texts = [t.get_text() for t in fig.axes[0].texts]

@@ -15,6 +15,7 @@ import numpy as np
 from . import _core
 from .config import Robots, Scenario, as_scenario
 from .errors import ConfigError, SimulationInterrupted
+from .properties import PROPERTY_FIELDS as PROPERTY_FIELDS
 from .properties import TOL_RATE_FLOOR, TOL_RATE_FRACTION
 from .simulate import (
     CHUNK_ROBOT_STEPS,
@@ -45,13 +46,6 @@ _LANES = True
 SUMMARY_FIELDS = (
     "final_path_error", "tail_path_error", "final_gap_min", "final_gap_max", "max_gap_error",
     "order_settled", "converged_at", "w_rate", "duration",
-)  # fmt: skip
-#: The paper's claims in a summary, as :func:`platoon.metrics.properties` measures them (times
-#: NaN where the claim does not hold at the end; ``tol_rate`` as there).
-PROPERTY_FIELDS = (
-    "min_w_gap", "separation_since", "path_since", "spacing_since", "order_since", "rate_error",
-    "rate_since", "path_pass", "rate_pass", "spacing_pass", "separation_pass",
-    "separation_top_pass", "order_pass",
 )  # fmt: skip
 
 

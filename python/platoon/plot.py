@@ -786,6 +786,14 @@ METRIC_LABELS = {
     "final_gap_min": "smallest final gap [rad] (median)",
     "final_gap_max": "largest final gap [rad] (median)",
     "w_rate": "rate of w [rad/s] (median)",
+    "min_w_gap": "smallest gap in w over the run [rad] (median)",
+    "rate_error": "rate error |dw/dt - s| [rad/s] (median)",
+    "path_pass": "fraction: path convergence [1] holds",
+    "rate_pass": "fraction: equal rates [2] hold",
+    "spacing_pass": "fraction: gaps in (r, R) [3] hold",
+    "separation_pass": "fraction: separation in w > r [4] holds",
+    "separation_top_pass": "fraction: separation in w > r_top holds",
+    "order_pass": "fraction: order kept",
 }
 #: Cells of a heat map get their value written in them up to this many cells.
 ANNOTATE_CELLS = 150
@@ -823,6 +831,8 @@ def _metric_values(cols: dict[str, np.ndarray], metric: str) -> tuple[np.ndarray
     v = cols[metric]
     if v.dtype == np.bool_:
         return v.astype(float), "mean"
+    if v.dtype == object:  # a pass/fail column with checks that did not apply (None)
+        return np.array([np.nan if x is None else float(x) for x in v]), "mean"
     v = v.astype(float)
     if metric == "converged_at":  # not converged: later than any time, so medians stay honest
         v = np.where(np.isnan(v), np.inf, v)
@@ -855,6 +865,8 @@ def _cell_stats(values: np.ndarray, cell: np.ndarray, cells: int, how: str) -> n
     bounds = np.searchsorted(sc, np.arange(cells + 1))
     for c in range(cells):
         part = sv[bounds[c] : bounds[c + 1]]
+        if how == "mean":
+            part = part[~np.isnan(part)]  # checks that did not apply
         if part.size:
             out[c] = part.mean() if how == "mean" else np.median(part)
     return out

@@ -44,6 +44,14 @@ TOL_RATE_FLOOR = 0.01
 TAIL = 0.2
 #: The thesis' rule (``C = "auto"``) gives gaps of exactly d_opt up to this many robots.
 AUTO_EXACT_ROBOTS = 3
+#: The paper's claims as flat per-rollout figures, as ``simulate_batch(record="summary")``
+#: returns them and a sweep's table holds them (times NaN where the claim does not hold at the
+#: end): :meth:`Properties.row` gives them for one run.
+PROPERTY_FIELDS = (
+    "min_w_gap", "separation_since", "path_since", "spacing_since", "order_since", "rate_error",
+    "rate_since", "path_pass", "rate_pass", "spacing_pass", "separation_pass",
+    "separation_top_pass", "order_pass",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -110,6 +118,39 @@ class Properties:
     def as_dict(self) -> dict[str, object]:
         """The figures as a plain dict."""
         return asdict(self)
+
+    def row(self) -> dict[str, float | bool | None]:
+        """The figures of :data:`PROPERTY_FIELDS`, as a batch's summary holds them: times NaN
+        where the claim does not hold at the end; a check that does not apply (no prediction
+        of the gaps, one robot) None.
+
+        >>> import platoon
+        >>> p = platoon.metrics.properties(platoon.simulate(platoon.load_scenario("reference-circle-3")))
+        >>> row = p.row()
+        >>> row["order_pass"], row["separation_top_pass"], row["min_w_gap"] == p.min_w_gap
+        (True, True, True)
+        """
+
+        def since(c: Check) -> float:
+            return math.nan if c.since is None else float(c.since)
+
+        return {
+            "min_w_gap": float(self.min_w_gap),
+            "separation_since": since(self.separation_w),
+            "path_since": since(self.path),
+            "spacing_since": since(self.spacing),
+            "order_since": float(self.order.value),
+            "rate_error": float(self.rate.value),
+            "rate_since": since(self.rate),
+            "path_pass": self.path.passed,
+            "rate_pass": self.rate.passed,
+            "spacing_pass": self.spacing.passed,
+            "separation_pass": self.separation_w.passed,
+            "separation_top_pass": (
+                None if self.separation_w.passed is None else bool(self.min_w_gap > self.r_top)
+            ),
+            "order_pass": self.order.passed,
+        }
 
     def __str__(self) -> str:
         rows = [("property", "result", "measured", "bound", "margin", "held since")]

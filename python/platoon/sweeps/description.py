@@ -27,6 +27,7 @@ from ..config._checks import _bool, _choice, _cut, _int, _positive, _show, _sugg
 from ..config.scenario import _ROBOT_TABLES, _TABLES, _TOP
 from ..config.toml import dump_toml, loads
 from ..errors import ConfigError
+from ..properties import PROPERTY_FIELDS
 from .axes import MAX_ROLLOUTS, AxisSpec, axis_field, axis_spec
 
 #: Fields an axis sets as one number per rollout through :func:`platoon.simulate_batch`'s
@@ -48,8 +49,9 @@ CHECK_BLOCK = 100_000
 @dataclass(frozen=True)
 class Keep:
     """What a sweep keeps per rollout besides its summary figures (always kept, computed in
-    Rust by :func:`platoon.simulate_batch`; ``tail``, ``tol_path``, ``tol_gap`` as
-    :func:`platoon.metrics.summary` takes them). ``final``: the final states (x, w, w*).
+    Rust by :func:`platoon.simulate_batch`, the paper's claims among them; ``tail``,
+    ``tol_path``, ``tol_gap`` as :func:`platoon.metrics.summary` takes them, ``tol_rate`` as
+    :func:`platoon.metrics.properties` does). ``final``: the final states (x, w, w*).
     ``trajectories``: arrays to record (of ``x``, ``w``, ``w_star``, ``repulsion``,
     ``path_error``), every ``every``-th step, as ``dtype``; point robots run a second time
     for them (summaries stay those of every step)."""
@@ -61,6 +63,7 @@ class Keep:
     tail: float = 0.2
     tol_path: float = 5e-2
     tol_gap: float | None = None
+    tol_rate: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "final", _bool("keep.final", self.final))
@@ -79,6 +82,8 @@ class Keep:
         object.__setattr__(self, "tol_path", _positive("keep.tol_path", self.tol_path))
         if self.tol_gap is not None:
             object.__setattr__(self, "tol_gap", _positive("keep.tol_gap", self.tol_gap))
+        if self.tol_rate is not None:
+            object.__setattr__(self, "tol_rate", _positive("keep.tol_rate", self.tol_rate))
 
     def to_dict(self) -> dict[str, Any]:
         """The ``[keep]`` table."""
@@ -89,6 +94,8 @@ class Keep:
         out |= {"tail": self.tail, "tol_path": self.tol_path}
         if self.tol_gap is not None:
             out["tol_gap"] = self.tol_gap
+        if self.tol_rate is not None:
+            out["tol_rate"] = self.tol_rate
         return out
 
 
@@ -517,7 +524,7 @@ class Plan:
 
     def metric_names(self) -> tuple[str, ...]:
         """The per-rollout figures every chunk's table holds."""
-        return SUMMARY_FIELDS + (ROBOT_FIELDS if self.robot_mode else ())
+        return SUMMARY_FIELDS + PROPERTY_FIELDS + (ROBOT_FIELDS if self.robot_mode else ())
 
 
 def _numeric(name: str, values: np.ndarray) -> bool:

@@ -19,6 +19,7 @@ from tqdm.auto import tqdm
 from ..batch import SUMMARY_FIELDS, _variant, simulate_batch
 from ..config import Scenario
 from ..errors import ConfigError, PlatoonError, SimulationError
+from ..properties import PROPERTY_FIELDS
 from ..simulate import _COLLECTING, collected_warnings
 from .description import ROBOT_FIELDS, Keep, Sweep, load_sweep
 from .store import Store, read_failed, read_table
@@ -104,9 +105,9 @@ def _point_group(
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     res = simulate_batch(
         base, vary=vary or None, record="summary", threads=threads, progress=False,
-        tail=keep.tail, tol_path=keep.tol_path, tol_gap=keep.tol_gap,
+        tail=keep.tail, tol_path=keep.tol_path, tol_gap=keep.tol_gap, tol_rate=keep.tol_rate,
     )  # fmt: skip
-    metrics = {k: res.summary[k] for k in SUMMARY_FIELDS}
+    metrics = {k: res.summary[k] for k in SUMMARY_FIELDS + PROPERTY_FIELDS}
     kept: dict[str, np.ndarray] = {}
     if keep.final:
         kept |= {"final_x": res.final_x, "final_w": res.final_w, "final_w_star": res.final_w_star}
@@ -124,6 +125,7 @@ def _robot_group(
     base: Scenario, vary: dict[str, np.ndarray], n: int, keep: Keep, threads: int | None
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     from ..metrics import summary
+    from ..properties import properties
     from ..simulate import simulate
 
     scenarios = [_variant(base, vary, i) for i in range(n)] if vary else [base]
@@ -137,6 +139,10 @@ def _robot_group(
                 "final_gap_max": max(s.final_gaps, default=np.nan),
                 "converged_at": np.nan if s.converged_at is None else s.converged_at}  # fmt: skip
         fig |= {k: getattr(s, k) for k in ROBOT_FIELDS}
+        fig |= properties(
+            traj, tail=keep.tail, tol_path=keep.tol_path, tol_gap=keep.tol_gap,
+            tol_rate=keep.tol_rate,
+        ).row()  # fmt: skip
         return fig, traj, caught
 
     workers = threads if threads is not None else (os.cpu_count() or 1)
@@ -145,7 +151,7 @@ def _robot_group(
             done = list(pool.map(one, scenarios))
     else:
         done = [one(sc) for sc in scenarios]
-    names = SUMMARY_FIELDS + ROBOT_FIELDS
+    names = SUMMARY_FIELDS + PROPERTY_FIELDS + ROBOT_FIELDS
     metrics = {k: np.array([f[k] for f, _, _ in done]) for k in names}
     sink = getattr(_COLLECTING, "sink", None)
     if sink is not None:  # what the pool's threads collected, as if checked here

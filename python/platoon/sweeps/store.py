@@ -85,6 +85,7 @@ class Store:
         fields += [pa.field(n, types[t]) for n, t in plan.param_types().items()]
         metric_types = {"order_settled": pa.bool_(), "stuck": pa.bool_(), "stalls": pa.int64(),
                         "waits": pa.int64()}  # fmt: skip
+        metric_types |= {m: pa.bool_() for m in plan.metric_names() if m.endswith("_pass")}
         fields += [pa.field(m, metric_types.get(m, pa.float64())) for m in plan.metric_names()]
         self.schema = pa.schema(fields, metadata={"platoon.sweep": sweep.fingerprint()})
         self._open()
@@ -102,6 +103,15 @@ class Store:
             )
         if manifest.is_file():
             old = read_manifest(d)
+            if old.get("fingerprint") == self.sweep.fingerprint() and old.get("metrics") != list(
+                self.plan.metric_names()
+            ):
+                raise ConfigError(
+                    "out",
+                    f"{d} holds this sweep written by another version of platoon "
+                    f"({old.get('platoon')}), whose rows have other columns: finish it with "
+                    "that version, or give another directory",
+                )
             if old.get("fingerprint") != self.sweep.fingerprint():
                 raise ConfigError(
                     "out",
