@@ -293,6 +293,41 @@ def test_batch_summaries_judge_by_the_equilibrium_too():
         assert res.summary["converged_at"][b] == pytest.approx(s.converged_at, abs=1e-9)
 
 
+def test_kw_never_moves_the_gaps_and_d_only_through_c_over_d():
+    # At phi = 0, Kw (D mu_i - C wrap(w_i - w*)) = 0: the gaps depend on C / D alone, and not
+    # at all on D under C = "auto" (C proportional to D). Batches solve once per distinct set
+    # of what moves them; this is the truth that rests on.
+    ref = platoon.equilibrium(circle(5)).gaps
+    for kw, d in ((0.3, 1.0), (2.0, 0.4), (1.0, 3.0)):
+        np.testing.assert_allclose(platoon.equilibrium(circle(5, kw=kw, D=d)).gaps, ref, atol=1e-12)
+    fixed = platoon.equilibrium(circle(5, C=0.2, D=1.0)).gaps
+    np.testing.assert_allclose(platoon.equilibrium(circle(5, C=0.4, D=2.0, kw=3.0)).gaps, fixed,
+                               atol=1e-12)  # fmt: skip
+    assert np.abs(fixed - platoon.equilibrium(circle(5, C=0.4, D=1.0)).gaps).max() > 1e-3
+
+
+@pytest.mark.parametrize(
+    ("control", "vary"),
+    [
+        ({}, {"control.D": [0.5, 1.0, 2.0, 1.0], "control.kw": [1.0, 0.6, 1.4, 1.0]}),
+        ({"C": 0.3}, {"control.D": [0.6, 1.0, 1.4, 1.0], "control.kw": [1.0, 1.0, 1.0, 1.5]}),
+        ({}, {"spacing.d_opt": np.radians([26.0, 30.0, 34.0, 30.0]), "control.D": [1.0, 1.0, 1.0, 2.0]}),
+    ],
+)
+def test_varied_batches_judge_each_rollout_by_its_own_equilibrium(control, vary):
+    base = circle(5, **control).with_(steps=3000)
+    res = platoon.simulate_batch(base, vary=vary, record="summary")
+    converged = 0
+    for b, sc in enumerate(res.scenarios):
+        s = platoon.metrics.summary(platoon.simulate(sc))
+        got = res.summary["converged_at"][b]
+        assert (s.converged_at is None and np.isnan(got)) or got == pytest.approx(
+            s.converged_at, abs=1e-9
+        ), (b, got, s.converged_at)
+        converged += s.converged_at is not None
+    assert converged >= 2  # the verdicts compared are not all "not converged"
+
+
 def test_the_figure():
     from platoon.plot import equilibrium_figure
 

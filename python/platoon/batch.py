@@ -530,21 +530,37 @@ def simulate_batch(
     return _result(scs, batch, out, row, complete=True)
 
 
-#: The columns of a varied batch that move the equilibrium (the others, seeds and starts, do
-#: not: every rollout then shares the first's).
-_EQUILIBRIUM_COLUMNS = ("kw", "D", "C", "d_opt", "r", "r_top", "R")
+#: The core's columns of a varied batch that move the equilibrium's gaps. At phi = 0 the
+#: w-dynamics in the frame of w* are Kw (D mu_i - C wrap(w_i - w*)), so Kw never moves them,
+#: and D and C only through C / D; under ``C = "auto"`` (C proportional to D) neither does.
+#: The others (seeds, starts, k, speed, w0) do not: every rollout then shares one solve.
+_EQUILIBRIUM_COLUMNS = ("d_opt", "r", "r_top", "R")
+_EQUILIBRIUM_GAINS = ("D", "C")
 
 
 def _gap_targets(
     scs: Sequence[Scenario], cols: dict[str, np.ndarray] | None
 ) -> list[list[float] | None]:
     """Each rollout's equilibrium gaps its summary judges convergence by (None: d_opt), as
-    :func:`platoon.metrics.summary` does; one solve per distinct set of gains."""
+    :func:`platoon.metrics.summary` does; one solve per distinct set of what moves them,
+    found from the arrays without building every rollout's scenario (10^4 of those cost a
+    varied batch of small platoons four times its stepping)."""
     from .metrics import gap_targets, scenario_equilibrium
 
-    if cols is not None and not any(c in cols for c in _EQUILIBRIUM_COLUMNS):
-        t = gap_targets(scenario_equilibrium(scs[0]))
-        return [None if t is None else t.tolist()] * len(scs)
+    def solve(s: Scenario) -> list[float] | None:
+        t = gap_targets(scenario_equilibrium(s))
+        return None if t is None else t.tolist()
+
+    if cols is not None:
+        moving = [c for c in _EQUILIBRIUM_COLUMNS if c in cols]
+        if scs[0].control.C != "auto" or "C" in cols:
+            moving += [c for c in _EQUILIBRIUM_GAINS if c in cols]
+        if not moving:
+            return [solve(scs[0])] * len(scs)
+        keys = np.stack([cols[c] for c in moving], axis=1)
+        _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        solved = [solve(scs[int(i)]) for i in first]
+        return [solved[k] for k in inverse.ravel().tolist()]
     out: list[list[float] | None] = []
     seen: dict[tuple[Any, ...], list[float] | None] = {}
     for s in scs:
@@ -552,8 +568,7 @@ def _gap_targets(
         key = (c.kw, c.D, s.coordination_gain, sp.d_opt, sp.r, sp.r_top, sp.R, c.alpha_max,
                c.repulsion, s.path.period, s.n_robots)  # fmt: skip
         if key not in seen:
-            t = gap_targets(scenario_equilibrium(s))
-            seen[key] = None if t is None else t.tolist()
+            seen[key] = solve(s)
         out.append(seen[key])
     return out
 
