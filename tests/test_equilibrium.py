@@ -311,7 +311,13 @@ def test_kw_never_moves_the_gaps_and_d_only_through_c_over_d():
     [
         ({}, {"control.D": [0.5, 1.0, 2.0, 1.0], "control.kw": [1.0, 0.6, 1.4, 1.0]}),
         ({"C": 0.3}, {"control.D": [0.6, 1.0, 1.4, 1.0], "control.kw": [1.0, 1.0, 1.0, 1.5]}),
-        ({}, {"spacing.d_opt": np.radians([26.0, 30.0, 34.0, 30.0]), "control.D": [1.0, 1.0, 1.0, 2.0]}),
+        (
+            {},
+            {
+                "spacing.d_opt": np.radians([26.0, 30.0, 34.0, 30.0]),
+                "control.D": [1.0, 1.0, 1.0, 2.0],
+            },
+        ),
     ],
 )
 def test_varied_batches_judge_each_rollout_by_its_own_equilibrium(control, vary):
