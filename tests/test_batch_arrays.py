@@ -163,3 +163,24 @@ def test_bad_state_arrays_name_field_and_rollout():
     with pytest.raises(ConfigError) as e:
         platoon.simulate_batch(base, vary={"control.kw": [0.5, 0.6], "control.D": [1.0]})
     assert e.value.field == "vary"
+
+
+@pytest.mark.parametrize(
+    "vary",
+    [
+        {"control.kw": np.linspace(0.5, 1.5, 2000)},
+        {"control.D": np.linspace(0.5, 1.5, 1000), "robots.seed": np.arange(1000)},
+    ],
+)
+def test_a_varied_batch_builds_no_scenario_per_rollout(vary):
+    # The point of varying by arrays: 10^4 Scenario objects cost more than stepping 10^4
+    # three-robot rollouts (session 9's equilibrium targets built one per rollout, 3.5x the
+    # batch's time). Neither the checks nor the summary's targets may build them.
+    base = platoon.load_scenario("circle-11").with_(steps=20)
+    res = platoon.simulate_batch(base, vary=vary, record="summary", progress=False)
+    assert len(res) == len(next(iter(vary.values())))
+    assert len(res.scenarios._built) <= 1  # type: ignore[attr-defined]
+    # Still each rollout's own figures (a rollout built afterwards, run alone).
+    one = platoon.simulate(res.scenarios[7], progress=False)
+    s = platoon.metrics.summary(one)
+    assert res.summary["final_path_error"][7] == s.final_path_error
