@@ -148,6 +148,12 @@ def _seeds() -> list[tuple[dict[str, Any], dict[str, dict[str, str]]]]:
         {"name": "l3d", **small, "path": {"type": "lissajous3d", "amplitude": [1.0, 2.0, 0.5],
          "frequency": [1, 2, 3], "phase": [0.0, 0.5, 1.0]}, "spacing": SPACING,
          "robots": {"count": 3}},
+        {"name": "dp54", **small, "integrator": "dp54", "rtol": 1e-6, "atol": 1e-9,
+         "dt_min": 1e-6, "dt_max": 0.2, "path": CIRCLE, "control": {"repulsion": "paper",
+         "alpha_max": math.inf}, "spacing": SPACING, "robots": {"count": 4, "seed": 3}},
+        {"name": "equal", **small, "integrator": "rk4", "path": CIRCLE,
+         "control": {"C": "equal", "C_anchor": 0.5}, "spacing": SPACING,
+         "robots": {"count": 5, "spread": "random", "seed": 1}},
     ]  # fmt: skip
     robot = {"name": "robots", "steps": 10, "dt": 0.1, "path": CIRCLE, "spacing": SPACING}
     laser = {
@@ -239,8 +245,9 @@ values = st.recursive(
 
 OBSTACLE_KEYS = ["type", "center", "half_extents", "angle", "radius", "points", "closed"]
 SCHEMA: dict[str, list[str]] = {
-    "": ["name", "description", "steps", "dt", "integrator", "record_every"],
-    "control": ["k", "speed", "kw", "D", "C", "repulsion", "alpha_max"],
+    "": ["name", "description", "steps", "dt", "integrator", "record_every", "rtol", "atol",
+         "dt_min", "dt_max"],
+    "control": ["k", "speed", "kw", "D", "C", "C_anchor", "repulsion", "alpha_max"],
     "spacing": ["d_opt", "r", "r_top", "R", "d_opt_deg", "r_deg", "r_top_deg", "R_deg"],
     "target": ["w0", "w0_deg", "mode", "estimation"],
     "target.estimation": ["gain", "informed", "graph", "w_radius", "w_radius_deg", "distance",
@@ -293,6 +300,14 @@ PLAUSIBLE: dict[str, list[Any]] = {
     "informed": ["all", 1, [0], [0, 0], 99],
     "w_hat0": ["own", "target", [0.0], [1e308, -1e308, 0.0]],
     "drop": [0.0, 0.5, 1.0],
+    "integrator": ["euler", "rk4", "dp54", "RK4", ""],
+    "C": ["auto", "equal", 0.5, 0.0, -1.0, math.inf],
+    "C_anchor": [0.5, 0.0, -1.0, math.nan, "auto"],
+    "alpha_max": [8.0, math.inf, 0.0, -1.0, math.nan],
+    "rtol": [1e-6, 1e-15, 0.0, -1.0, math.nan, 1.0],
+    "atol": [1e-9, 0.0, math.inf],
+    "dt_min": [1e-6, 0.0, 1.0, -1.0],
+    "dt_max": [0.5, 1e-7, 0.0, math.inf],
 }  # fmt: skip
 
 
