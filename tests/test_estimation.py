@@ -230,13 +230,11 @@ def test_the_scenario_round_trips_through_toml() -> None:
 
 
 def test_batches_and_robot_runs_refuse_estimated_targets() -> None:
+    # (Sweeps run them one by one through simulate: tests/test_sweep.py.)
     sc = estimated(base(steps=10))
     with pytest.raises(ConfigError) as e:
         platoon.simulate_batch([sc, sc])
     assert e.value.field == "scenarios[0].target.mode"
-    with pytest.raises(ConfigError) as e:
-        platoon.Sweep(base=sc, axes={"control.kw": [0.5, 1.0]})
-    assert e.value.field == "base.target.mode"
     # Varying the target keeps the base's mode: the rollouts are refused, not run shared.
     with pytest.raises(ConfigError) as e:
         platoon.simulate_batch(sc, vary={"target.w0": [0.0, 0.1]})

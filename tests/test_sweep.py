@@ -387,6 +387,34 @@ def test_robot_mode_rows_equal_simulate_and_metrics(tmp_path):
     assert t.schema.field("order_pass").type == "bool"
 
 
+def test_estimated_targets_run_one_by_one_and_equal_simulate(tmp_path):
+    # simulate_batch refuses estimated targets (platoon.batch.batch_refusal); a sweep runs
+    # such rollouts through simulate, as robot runs, with the same columns but the robots'.
+    base = platoon.load_scenario("circle-11").with_(
+        steps=300,
+        target=platoon.Target(mode="estimated", estimation=platoon.Estimation(informed=[0])),
+    )
+    sw = Sweep(base=base, axes={"control.kw": [0.6, 1.2], "robots.seed": [1, 2]}, chunk=3)
+    res = platoon.sweep(sw, out=tmp_path / "e", progress=False)
+    t = res.table()
+    assert res.complete and t.num_rows == 4 and "stalls" not in t.column_names
+    assert set(SUMMARY_FIELDS + PROPERTY_FIELDS) <= set(t.column_names)
+    for i in range(4):
+        params = {n: t.column(n)[i].as_py() for n in ("control.kw", "robots.seed")}
+        traj = platoon.simulate(_scenario(base, params), progress=False)
+        assert traj.w_hat is not None  # estimated, not shared
+        s = platoon.metrics.summary(traj)
+        p = platoon.metrics.properties(traj)
+        assert t.column("final_path_error")[i].as_py() == s.final_path_error
+        assert t.column("max_gap_error")[i].as_py() == s.max_gap_error
+        assert t.column("min_w_gap")[i].as_py() == p.min_w_gap
+        assert t.column("order_pass")[i].as_py() is p.order.passed
+    # The same rollouts with the shared target give other rows: the mode reached the runs.
+    shared = base.with_(target=platoon.Target())
+    one = platoon.simulate(_scenario(shared, {"control.kw": 0.6, "robots.seed": 1}))
+    assert platoon.metrics.summary(one).final_path_error != t.column("final_path_error")[0].as_py()
+
+
 def test_a_failing_chunk_is_recorded_and_the_rest_goes_on(tmp_path):
     # k = 30 at dt = 0.1 makes Euler blow up: that rollout's chunk fails, the others run.
     sw = Sweep(

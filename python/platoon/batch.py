@@ -122,6 +122,17 @@ def _check_vary(vary: Mapping[str, Any]) -> int:
     return b
 
 
+def batch_refusal(scenario: Scenario) -> tuple[str, str] | None:
+    """Why :func:`simulate_batch` cannot step ``scenario``, as (the field below the rollout,
+    the reason), or None when it can: the one test batches and sweeps share (a sweep runs
+    such rollouts through :func:`platoon.simulate` instead)."""
+    if scenario.robot_mode is not None:
+        return "", "batches run point robots; run robot scenarios with simulate"
+    if scenario.target.estimation is not None:
+        return ".target.mode", "batches step shared targets; run estimated targets with simulate"
+    return None
+
+
 def _variant(base: Scenario, vary: Mapping[str, Any], i: int) -> Scenario:
     """Rollout ``i`` of ``vary`` as a scenario (validated; errors name ``vary[i]``)."""
     tables: dict[str, dict[str, Any]] = {}
@@ -403,11 +414,10 @@ def simulate_batch(
             }
             scs = [s.with_(**changes) for s in scs]
     first = scs[0]
-    for i, s in enumerate(scs if cols is None else ()):
-        if s.robot_mode is not None:
-            raise ConfigError(
-                f"scenarios[{i}]", "batches run point robots; run robot scenarios with simulate"
-            )
+    for i, s in enumerate(scs if cols is None else (first,)):
+        refused = batch_refusal(s)
+        if refused is not None:
+            raise ConfigError(f"scenarios[{i}]{refused[0]}", refused[1])
         for attr in ("n_robots", "dim", "steps", "dt", "record_every"):
             if getattr(s, attr) != getattr(first, attr):
                 raise ConfigError(
@@ -433,16 +443,6 @@ def simulate_batch(
         raise ConfigError("tail", f"must be in (0, 1], got {tail}")
     if tol_rate is not None and not (isinstance(tol_rate, (int, float)) and tol_rate > 0):
         raise ConfigError("tol_rate", f"must be a number > 0, got {tol_rate!r}")
-    if first.robot_mode is not None:
-        raise ConfigError(
-            "scenarios[0]", "batches run point robots; run robot scenarios with simulate"
-        )
-    for i, s in enumerate(scs if cols is None else (first,)):
-        if s.target.estimation is not None:
-            raise ConfigError(
-                f"scenarios[{i}].target.mode",
-                "batches step shared targets; run estimated targets with simulate",
-            )
     if cols is None:
         for s in scs:
             check_scenario(s)

@@ -21,7 +21,14 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..batch import _ARRAY_FIELDS, RECORDABLE, SUMMARY_FIELDS, _by_arrays, _variant
+from ..batch import (
+    _ARRAY_FIELDS,
+    RECORDABLE,
+    SUMMARY_FIELDS,
+    _by_arrays,
+    _variant,
+    batch_refusal,
+)
 from ..config import Scenario, as_scenario
 from ..config._checks import _bool, _choice, _cut, _int, _positive, _show, _suggest
 from ..config.scenario import _ROBOT_TABLES, _TABLES, _TOP
@@ -169,12 +176,6 @@ class Sweep:
         if self.overrides:
             scenario = _apply(scenario, dict(self.overrides), base_dir, "overrides")
         object.__setattr__(self, "base", scenario)
-        if scenario.target.estimation is not None:
-            raise ConfigError(
-                "base.target.mode",
-                "sweeps run their rollouts through simulate_batch, which steps shared targets; "
-                "run estimated targets with platoon.simulate",
-            )
         if not isinstance(self.axes, Mapping) or not self.axes:
             raise ConfigError("axes", "needs at least one axis: a table of field = values")
         specs: dict[str, AxisSpec] = {}
@@ -384,6 +385,9 @@ class Plan:
         self.group_size = math.prod(self.sizes[self.shape_dims :])
         self.names = tuple(n for d in dims for n in d.names)
         self.robot_mode = robot
+        #: Whether the rollouts run one by one through :func:`platoon.simulate` (robot runs,
+        #: estimated targets: what :func:`platoon.batch.batch_refusal` refuses), not batched.
+        self.one_by_one = batch_refusal(base) is not None
         # Radians of the *_deg axes, converted once per value as scenario files do.
         self._radians = {
             n: np.array([math.radians(v) for v in values[n].tolist()])
@@ -468,6 +472,9 @@ class Plan:
             if "robots.seed" in self.array_axes:
                 self._check_seeds(base)
             point = base.with_(robot_mode=None) if base.robot_mode is not None else base
+            if point.target.estimation is not None:  # the arrays' checks are the shared mode's
+                point = point.with_(target=dataclasses.replace(point.target, mode="shared",
+                                                               estimation=None))  # fmt: skip
             for s in range(0, self.group_size, CHECK_BLOCK):
                 lo = g * self.group_size + s
                 hi = min(lo + CHECK_BLOCK, (g + 1) * self.group_size)

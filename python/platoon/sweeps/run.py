@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..batch import SUMMARY_FIELDS, _variant, simulate_batch
+from ..batch import SUMMARY_FIELDS, _variant, batch_refusal, simulate_batch
 from ..config import Scenario
 from ..errors import ConfigError, PlatoonError, SimulationError
 from ..properties import PROPERTY_FIELDS
@@ -57,7 +57,8 @@ class ChunkResult:
 
 def run_chunk(task: Task) -> ChunkResult:
     """Runs one chunk (on a worker): point robots through :func:`platoon.simulate_batch`,
-    robot runs through :func:`platoon.simulate`, parallel across the chunk's scenarios. An
+    robot runs and estimated targets (:func:`platoon.batch.batch_refusal`) through
+    :func:`platoon.simulate`, parallel across the chunk's scenarios. An
     error of the rollouts' (a ConfigError, a SimulationError) is returned, not raised, so the
     chunk is recorded as failed and the sweep goes on."""
     start = time.perf_counter()
@@ -66,10 +67,10 @@ def run_chunk(task: Task) -> ChunkResult:
     with collected_warnings() as caught:
         try:
             for g, (base, vary, lo, hi) in enumerate(task.groups):
-                if base.robot_mode is None:
+                if batch_refusal(base) is None:
                     got, kept = _point_group(base, vary, task.keep, task.threads)
                 else:
-                    got, kept = _robot_group(base, vary, hi - lo, task.keep, task.threads)
+                    got, kept = _one_by_one(base, vary, hi - lo, task.keep, task.threads)
                 parts.append(got)
                 if kept:
                     arrays[f"@{g}.rollouts"] = np.arange(lo, hi, dtype=np.int64)
@@ -121,7 +122,7 @@ def _point_group(
     return metrics, kept
 
 
-def _robot_group(
+def _one_by_one(
     base: Scenario, vary: dict[str, np.ndarray], n: int, keep: Keep, threads: int | None
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     from ..metrics import summary
@@ -129,6 +130,7 @@ def _robot_group(
     from ..simulate import simulate
 
     scenarios = [_variant(base, vary, i) for i in range(n)] if vary else [base]
+    robots = base.robot_mode is not None
 
     def one(sc: Scenario) -> tuple[dict[str, float], Any, list[str]]:
         with collected_warnings() as caught:
@@ -138,7 +140,8 @@ def _robot_group(
         fig |= {"final_gap_min": min(s.final_gaps, default=np.nan),
                 "final_gap_max": max(s.final_gaps, default=np.nan),
                 "converged_at": np.nan if s.converged_at is None else s.converged_at}  # fmt: skip
-        fig |= {k: getattr(s, k) for k in ROBOT_FIELDS}
+        if robots:
+            fig |= {k: getattr(s, k) for k in ROBOT_FIELDS}
         fig |= properties(
             traj, tail=keep.tail, tol_path=keep.tol_path, tol_gap=keep.tol_gap,
             tol_rate=keep.tol_rate,
@@ -151,7 +154,7 @@ def _robot_group(
             done = list(pool.map(one, scenarios))
     else:
         done = [one(sc) for sc in scenarios]
-    names = SUMMARY_FIELDS + PROPERTY_FIELDS + ROBOT_FIELDS
+    names = SUMMARY_FIELDS + PROPERTY_FIELDS + (ROBOT_FIELDS if robots else ())
     metrics = {k: np.array([f[k] for f, _, _ in done]) for k in names}
     sink = getattr(_COLLECTING, "sink", None)
     if sink is not None:  # what the pool's threads collected, as if checked here
