@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -415,38 +416,101 @@ def test_estimated_targets_run_one_by_one_and_equal_simulate(tmp_path):
     assert platoon.metrics.summary(one).final_path_error != t.column("final_path_error")[0].as_py()
 
 
-def test_a_failing_chunk_is_recorded_and_the_rest_goes_on(tmp_path):
-    # k = 30 at dt = 0.1 makes Euler blow up: that rollout's chunk fails, the others run.
+def test_a_rollout_that_blows_up_gets_its_error_and_the_rest_their_figures(tmp_path):
+    # k = 30 at dt = 0.1 makes Euler blow up: that rollout's row carries the error and NaN
+    # figures; its chunk's other rollout, and every other chunk, are what a batch without it
+    # gives, bit for bit.
+    ks = [3.0, 2.0, 30.0, 1.0, 2.5]
     sw = Sweep(
-        base="reference-circle-3",
-        overrides={"steps": 400},
-        axes={"control.k": [3.0, 2.0, 30.0, 1.0, 2.5]},
-        chunk=2,
-    )
+        base="reference-circle-3", overrides={"steps": 400}, axes={"control.k": ks}, chunk=2,
+        keep=Keep(final=True),
+    )  # fmt: skip
     res = platoon.sweep(sw, out=tmp_path / "f", progress=False)
-    assert not res.complete and list(res.failed) == [1]
-    assert "SimulationError" in res.failed[1] and "rollout 0" in res.failed[1]
-    rec = read_failed(res.out)[1]
-    assert rec["rollouts"] == [2, 4]
-    assert read_table(res.out).column("rollout").to_pylist() == [0, 1, 4]
-    again = platoon.sweep(sw, out=tmp_path / "f", progress=False)
-    assert again.computed == 0 and again.skipped == 3  # failures are not retried unless asked
-    retried = platoon.sweep(sw, out=tmp_path / "f", progress=False, retry_failed=True)
-    assert retried.computed == 0 and list(retried.failed) == [1]
-    # A random design where some draws blow up: every rollout is in a row or a failed chunk.
+    assert res.complete and not res.failed
+    bad = res.failed_rollouts()
+    assert list(bad) == [2] and bad[2].startswith("SimulationError: state diverged")
+    assert "rollout 0" not in bad[2]  # the batch's index within its retry is not the plan's
+    t = res.table()
+    assert t.column("error").to_pylist() == [None, None, bad[2], None, None]
+    assert math.isnan(t.column("final_path_error")[2].as_py())
+    assert (
+        t.column("order_settled")[2].as_py() is None and t.column("order_pass")[2].is_valid is False
+    )
+    good = [0, 1, 3, 4]
+    base = sw.scenario
+    with warnings.catch_warnings():  # the scenario checks warn of the stiffer k
+        warnings.simplefilter("ignore", platoon.PlatoonWarning)
+        truth = platoon.simulate_batch(
+            base, vary={"control.k": [ks[i] for i in good]}, record="summary", progress=False
+        )
+    cols = {n: t.column(n).to_numpy(zero_copy_only=False) for n in t.column_names}
+    for f in SUMMARY_FIELDS + PROPERTY_FIELDS:
+        np.testing.assert_array_equal(_bits(cols[f][good].astype(truth.summary[f].dtype)),
+                                      _bits(truth.summary[f]), err_msg=f)  # fmt: skip
+    assert np.isnan(load_arrays(res.out, 2)["final_x"]).all()
+    np.testing.assert_array_equal(load_arrays(res.out, 3)["final_x"], truth.final_x[2])
+    # A random design where some draws blow up: every rollout has its row, the ones that blew
+    # up their error, and the others the figures of a batch of those alone.
     rnd = Sweep(
         base="reference-circle-3",
         overrides={"steps": 400},
-        axes={"control.k": {"uniform": [1.0, 40.0], "count": 12}},
-        chunk=2,
+        axes={"control.k": {"uniform": [1.0, 40.0], "count": 24}},
+        chunk=8,
         seed=1,
     )
     r = platoon.sweep(rnd, out=tmp_path / "rnd", progress=False)
-    assert r.failed and len(r.failed) < 6
-    rows = read_table(r.out).column("rollout").to_pylist()
-    lost = [i for c in r.failed for i in range(2 * c, 2 * c + 2)]
-    assert sorted(rows + lost) == list(range(12))
+    rt = r.table()
+    assert r.complete and rt.column("rollout").to_pylist() == list(range(24))
+    errors = rt.column("error").to_pylist()
+    ok = [i for i, e in enumerate(errors) if e is None]
+    assert 0 < len(ok) < 24
+    k = rt.column("control.k").to_numpy()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", platoon.PlatoonWarning)
+        alone = platoon.simulate_batch(
+            rnd.scenario, vary={"control.k": k[ok]}, record="summary", progress=False
+        )
+    got = rt.column("converged_at").to_numpy()[ok]
+    np.testing.assert_array_equal(_bits(got), _bits(alone.summary["converged_at"]))
+    assert all(k[i] > 10 for i, e in enumerate(errors) if e is not None)  # the stiff draws
     assert read_manifest(r.out)["warnings"]  # the Euler checks' warnings, counted
+
+
+def test_rollouts_run_one_by_one_fail_alone_too(tmp_path):
+    base = platoon.load_scenario("reference-circle-3").with_(
+        steps=200,
+        target=platoon.Target(mode="estimated", estimation=platoon.Estimation()),
+    )
+    sw = Sweep(base=base, axes={"control.k": [3.0, 40.0, 2.0]}, chunk=3, keep=Keep(final=True))
+    res = platoon.sweep(sw, out=tmp_path / "o", progress=False)
+    assert res.complete and list(res.failed_rollouts()) == [1]
+    t = res.table()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", platoon.PlatoonWarning)
+        one = platoon.simulate(_scenario(base, {"control.k": 2.0}), progress=False)
+    assert t.column("final_path_error")[2].as_py() == platoon.metrics.summary(one).final_path_error
+    assert math.isnan(t.column("max_gap_error")[1].as_py())
+    assert np.isnan(load_arrays(res.out, 1)["final_w"]).all()
+
+
+def test_a_failed_chunk_is_not_retried_unless_asked(tmp_path):
+    # What a chunk that could not run leaves (a worker killed three times: Dask's
+    # KilledWorker): its failed record and no rows. A rerun skips it; retry_failed runs it.
+    sw = Sweep(base="reference-circle-3", overrides={"steps": 100},
+               axes={"control.kw": [0.5, 1.0, 1.5, 2.0]}, chunk=2)  # fmt: skip
+    clean = platoon.sweep(sw, out=tmp_path / "c", progress=False)
+    (clean.out / "rollouts" / "chunk-000001.parquet").unlink()
+    from platoon.sweeps.store import Store
+
+    Store(clean.out, sw, sw.plan()).write_failed(1, "KilledWorker: ...")
+    again = platoon.sweep(sw, out=clean.out, progress=False)
+    assert again.computed == 0 and list(again.failed) == [1] and not again.complete
+    assert read_failed(clean.out)[1]["rollouts"] == [2, 4]
+    assert read_table(clean.out).column("rollout").to_pylist() == [0, 1]
+    retried = platoon.sweep(sw, out=clean.out, progress=False, retry_failed=True)
+    assert retried.complete and retried.computed == 1 and not read_failed(clean.out)
+    ref = platoon.sweep(sw, out=tmp_path / "ref", progress=False)
+    _rows_equal(retried.table(), ref.table())
 
 
 def test_resume_computes_only_what_is_missing(tmp_path):

@@ -355,6 +355,12 @@ def _sweep(args: argparse.Namespace) -> int:
     )
     for c, msg in list(res.failed.items())[:3]:
         print(f"platoon: chunk {c} failed: {msg}", file=sys.stderr)
+    bad = res.failed_rollouts()
+    if bad:
+        print(f"{len(bad)} of {res.rollouts} rollouts did not run to the end (their rows have "
+              "NaN figures and an 'error'), for example:")  # fmt: skip
+        for r, msg in list(bad.items())[:3]:
+            print(f"  rollout {r}: {msg}")
     if args.plot:
         from .plot import save_sweep_figures
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .axes import AxisSpec, Geomspace, Integers, Linspace, LogUniform, Range, Uniform, Values
 from .description import Keep, Plan, PlotSpec, Sweep, builtin_sweeps, load_sweep
-from .run import ChunkResult, SweepInterrupted, SweepResult, sweep
+from .run import ChunkResult, SweepInterrupted, SweepResult, failed_rollouts, sweep
 from .store import load_arrays, read_failed, read_manifest, read_table
 
 __all__ = [
@@ -30,6 +30,7 @@ __all__ = [
     "Uniform",
     "Values",
     "builtin_sweeps",
+    "failed_rollouts",
     "load_arrays",
     "load_sweep",
     "read_failed",

@@ -531,7 +531,8 @@ class Plan:
 
     def metric_names(self) -> tuple[str, ...]:
         """The per-rollout figures every chunk's table holds."""
-        return SUMMARY_FIELDS + PROPERTY_FIELDS + (ROBOT_FIELDS if self.robot_mode else ())
+        robots = ROBOT_FIELDS if self.robot_mode else ()
+        return (*SUMMARY_FIELDS, *PROPERTY_FIELDS, *robots, "error")
 
 
 def _numeric(name: str, values: np.ndarray) -> bool:

@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import math
 import os
+import re
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -101,7 +103,98 @@ def _messages(caught: list[str]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(caught))
 
 
+#: The column that says why a rollout has no figures (null for every rollout that ran).
+ERROR_COLUMN = "error"
+#: Columns whose values are true/false (null in a failed rollout's row), and counts.
+_BOOL_FIELDS = ("order_settled", "stuck")
+_INT_FIELDS = ("stalls", "waits")
+_NAMED = re.compile(r"^rollout (\d+): ")
+
+
+def _failed_rows(names: tuple[str, ...], n: int, message: str) -> dict[str, np.ndarray]:
+    """The rows of ``n`` rollouts that did not run to the end: NaN figures, null flags and
+    counts, and ``message`` in the error column."""
+    out: dict[str, np.ndarray] = {}
+    for k in names:
+        if k in _BOOL_FIELDS or k in _INT_FIELDS or k.endswith("_pass"):
+            out[k] = np.full(n, None, dtype=object)
+        else:
+            out[k] = np.full(n, np.nan)
+    out[ERROR_COLUMN] = np.full(n, message, dtype=object)
+    return out
+
+
+def _failed_arrays(base: Scenario, n: int, keep: Keep) -> dict[str, np.ndarray]:
+    """NaN kept arrays for ``n`` failed rollouts, shaped as their siblings'."""
+    robots, dim = base.n_robots, base.dim
+    kept: dict[str, np.ndarray] = {}
+    if keep.final:
+        kept |= {"final_x": np.full((n, robots, dim), np.nan),
+                 "final_w": np.full((n, robots), np.nan), "final_w_star": np.full(n, np.nan)}  # fmt: skip
+    if keep.trajectories:  # as simulate_batch records every keep.every-th step
+        rows = math.ceil(base.steps / keep.every) + 1
+        kept["t"] = np.minimum(np.arange(rows) * keep.every, base.steps) * base.dt
+        shapes = {"x": (rows, robots, dim), "path_error": (rows, robots, dim), "w": (rows, robots),
+                  "repulsion": (rows, robots), "w_star": (rows,)}  # fmt: skip
+        for a in keep.trajectories:
+            kept[a] = np.full((n, *shapes[a]), np.nan, dtype=keep.dtype)
+    return kept
+
+
+def _joined(
+    parts: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]],
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    parts = [p for p in parts if len(next(iter(p[0].values())))]
+    metrics = {k: np.concatenate([m[k] for m, _ in parts]) for k in parts[0][0]}
+    kept = {
+        k: parts[0][1][k] if k == "t" else np.concatenate([a[k] for _, a in parts])
+        for k in parts[0][1]
+    }
+    return metrics, kept
+
+
+def _rows_of(vary: dict[str, np.ndarray]) -> int:
+    return len(next(iter(vary.values()))) if vary else 1
+
+
 def _point_group(
+    base: Scenario, vary: dict[str, np.ndarray], keep: Keep, threads: int | None
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The group's rollouts in one batch; a rollout whose state stops being finite gets a row
+    of its own with its error, and the others are run again without it (the batch names the
+    first it finds; the rollouts on either side of it are run as two batches, and so on)."""
+    n = _rows_of(vary)
+    try:
+        metrics, kept = _point_batch(base, vary, keep, threads)
+    except SimulationError as e:
+        found = _NAMED.match(str(e))
+        names = SUMMARY_FIELDS + PROPERTY_FIELDS
+        if n == 1:
+            message = f"SimulationError: {_NAMED.sub('', str(e))}"
+            return _failed_rows(names, 1, message), _failed_arrays(base, 1, keep)
+        k = int(found.group(1)) if found and int(found.group(1)) < n else n // 2
+        if found:  # k is known to fail: its row, then the rollouts on either side
+            message = f"SimulationError: {_NAMED.sub('', str(e))}"
+            middle = (_failed_rows(names, 1, message), _failed_arrays(base, 1, keep))
+            sides = [(0, k), (k + 1, n)]
+        else:
+            middle, sides = None, [(0, k), (k, n)]
+        parts = []
+        for lo, hi in sides:
+            if hi > lo:
+                parts.append(_point_group(base, _sliced(vary, lo, hi), keep, threads))
+            if middle is not None and lo == 0:
+                parts.append(middle)
+        return _joined(parts)
+    metrics[ERROR_COLUMN] = np.full(n, None, dtype=object)
+    return metrics, kept
+
+
+def _sliced(vary: dict[str, np.ndarray], lo: int, hi: int) -> dict[str, np.ndarray]:
+    return {k: v[lo:hi] for k, v in vary.items()}
+
+
+def _point_batch(
     base: Scenario, vary: dict[str, np.ndarray], keep: Keep, threads: int | None
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     res = simulate_batch(
@@ -132,9 +225,17 @@ def _one_by_one(
     scenarios = [_variant(base, vary, i) for i in range(n)] if vary else [base]
     robots = base.robot_mode is not None
 
-    def one(sc: Scenario) -> tuple[dict[str, float], Any, list[str]]:
+    names = SUMMARY_FIELDS + PROPERTY_FIELDS + (ROBOT_FIELDS if robots else ())
+
+    def one(sc: Scenario) -> tuple[dict[str, Any], Any, list[str]]:
         with collected_warnings() as caught:
-            traj = simulate(sc, progress=False, threads=1)
+            try:
+                traj = simulate(sc, progress=False, threads=1)
+            except PlatoonError as e:  # this rollout's: a row of its own, the others go on
+                row = {
+                    k: v[0] for k, v in _failed_rows(names, 1, f"{type(e).__name__}: {e}").items()
+                }
+                return row, None, caught
         s = summary(traj, tail=keep.tail, tol_path=keep.tol_path, tol_gap=keep.tol_gap)
         fig = {k: getattr(s, k) for k in SUMMARY_FIELDS if hasattr(s, k)}
         fig |= {"final_gap_min": min(s.final_gaps, default=np.nan),
@@ -146,6 +247,7 @@ def _one_by_one(
             traj, tail=keep.tail, tol_path=keep.tol_path, tol_gap=keep.tol_gap,
             tol_rate=keep.tol_rate,
         ).row()  # fmt: skip
+        fig[ERROR_COLUMN] = None
         return fig, traj, caught
 
     workers = threads if threads is not None else (os.cpu_count() or 1)
@@ -154,23 +256,42 @@ def _one_by_one(
             done = list(pool.map(one, scenarios))
     else:
         done = [one(sc) for sc in scenarios]
-    names = SUMMARY_FIELDS + PROPERTY_FIELDS + (ROBOT_FIELDS if robots else ())
-    metrics = {k: np.array([f[k] for f, _, _ in done]) for k in names}
+    metrics = {k: _column([f[k] for f, _, _ in done]) for k in (*names, ERROR_COLUMN)}
     sink = getattr(_COLLECTING, "sink", None)
     if sink is not None:  # what the pool's threads collected, as if checked here
         for _, _, caught in done:
             sink.extend(caught)
+    if not keep.final and not keep.trajectories:
+        return metrics, {}
+    blank = _failed_arrays(base, 1, keep)
     kept: dict[str, np.ndarray] = {}
     if keep.final:
-        kept["final_x"] = np.stack([t.x[-1] for _, t, _ in done])
-        kept["final_w"] = np.stack([t.w[-1] for _, t, _ in done])
-        kept["final_w_star"] = np.array([t.w_star[-1] for _, t, _ in done])
+        kept["final_x"] = np.stack([t.x[-1] if t else blank["final_x"][0] for _, t, _ in done])
+        kept["final_w"] = np.stack([t.w[-1] if t else blank["final_w"][0] for _, t, _ in done])
+        kept["final_w_star"] = np.array(
+            [t.w_star[-1] if t else np.nan for _, t, _ in done], dtype=np.float64
+        )
     if keep.trajectories:
-        rows = np.arange(0, len(done[0][1].t), keep.every)
-        kept["t"] = done[0][1].t[rows]
+        ran = next((t for _, t, _ in done if t), None)
+        rows = np.arange(0, len(ran.t) if ran else 1, keep.every)
+        kept["t"] = ran.t[rows] if ran else blank["t"]
+
+        def nan(a: str) -> np.ndarray:
+            return np.full_like(getattr(ran, a)[rows], np.nan) if ran else blank[a][0]
+
         for a in keep.trajectories:
-            kept[a] = np.stack([getattr(t, a)[rows] for _, t, _ in done]).astype(keep.dtype)
+            kept[a] = np.stack([getattr(t, a)[rows] if t else nan(a) for _, t, _ in done]).astype(
+                keep.dtype
+            )
     return metrics, kept
+
+
+def _column(values: list[Any]) -> np.ndarray:
+    """One figure over a chunk's rollouts: as numpy makes it, or objects where a failed
+    rollout's null sits among flags or counts."""
+    if any(v is None for v in values):
+        return np.array(values, dtype=object)
+    return np.array(values)
 
 
 # --------------------------------------------------------------------------- executors
@@ -300,6 +421,27 @@ class SweepResult:
         """Every finished rollout's row (a ``pyarrow.Table`` sorted by rollout)."""
         return read_table(self.out)
 
+    def failed_rollouts(self) -> dict[int, str]:
+        """The rollouts that did not run to the end (a state that stopped being finite, a
+        robot that starts in an obstacle): rollout -> its error, from the table's ``error``
+        column; their figures are NaN or null."""
+        return failed_rollouts(self.out)
+
+
+def failed_rollouts(out: str | os.PathLike[str]) -> dict[int, str]:
+    """The rollouts of the sweep in ``out`` whose rows carry an error: rollout -> message."""
+    import pyarrow.compute as pc
+    import pyarrow.dataset as pads
+
+    rollouts = Path(out) / "rollouts"
+    if not any(rollouts.glob("*.parquet")):
+        return {}
+    ds = pads.dataset(rollouts, format="parquet")
+    t = ds.to_table(columns=["rollout", ERROR_COLUMN], filter=pc.field(ERROR_COLUMN).is_valid())
+    return dict(
+        zip(t.column("rollout").to_pylist(), t.column(ERROR_COLUMN).to_pylist(), strict=True)
+    )
+
 
 class SweepInterrupted(PlatoonError, KeyboardInterrupt):
     """Ctrl-C during a sweep; ``result`` says what is on disk (run again to resume)."""
@@ -328,7 +470,8 @@ def sweep(
     ``threads``: threads per chunk (default: all cores inline, 1 on an executor's workers).
     Rows go to ``out`` as chunks finish; a chunk already on disk is never computed again, so
     calling again on the same ``out`` resumes (``retry_failed`` runs the failed chunks again
-    too). A chunk whose rollouts raise is recorded as failed, and the rest goes on. Ctrl-C
+    too). A rollout that fails gets a row with its ``error`` and NaN figures; a chunk that cannot
+    run at all is recorded as failed; the rest goes on. Ctrl-C
     stops at once, losing only the chunks in flight: :class:`SweepInterrupted`.
     """
     from ..simulate import deferred_interrupt

@@ -6,7 +6,8 @@ Layout of ``DIR``::
                                 after each run, how far it got
     sweep.toml, base.toml       the description and its base scenario (resolved), runnable again
     rollouts/chunk-000000.parquet ...   one row per rollout: rollout, the axes, the figures
-    failed/chunk-000007.json    a chunk that raised: its rollouts and the error's message
+    failed/chunk-000007.json    a chunk that could not run: its rollouts and the message
+                                (a rollout's own error is its row's ``error`` column)
     arrays/chunk-000000.npz     kept arrays (``keep.final``, ``keep.trajectories``), if asked
 
 Every file is written beside its place under a hidden name and renamed into it, so a chunk is
@@ -86,6 +87,7 @@ class Store:
         metric_types = {"order_settled": pa.bool_(), "stuck": pa.bool_(), "stalls": pa.int64(),
                         "waits": pa.int64()}  # fmt: skip
         metric_types |= {m: pa.bool_() for m in plan.metric_names() if m.endswith("_pass")}
+        metric_types["error"] = pa.string()  # why a rollout has no figures; null if it ran
         fields += [pa.field(m, metric_types.get(m, pa.float64())) for m in plan.metric_names()]
         self.schema = pa.schema(fields, metadata={"platoon.sweep": sweep.fingerprint()})
         self._open()
