@@ -493,6 +493,22 @@ def test_rollouts_run_one_by_one_fail_alone_too(tmp_path):
     assert np.isnan(load_arrays(res.out, 1)["final_w"]).all()
 
 
+def test_an_axis_of_a_robot_table_makes_robot_rows(tmp_path):
+    # A laser's samples on point robots make them robots: the rows are robot runs', with
+    # their counts, and equal simulate's run of that rollout.
+    sw = Sweep(base="reference-circle-3", overrides={"steps": 30},
+               axes={"laser.samples": [10, 20]})  # fmt: skip
+    res = platoon.sweep(sw, out=tmp_path / "l", progress=False)
+    t = res.table()
+    assert res.complete and "stalls" in t.column_names and t.column("stalls").null_count == 0
+    toml = sw.scenario.with_(steps=30).to_toml() + "\n[laser]\nsamples = 20\n"
+    one = platoon.simulate(platoon.Scenario.from_toml(toml), progress=False)
+    assert one.pose is not None  # a robot run
+    s = platoon.metrics.summary(one)
+    assert t.column("final_path_error")[1].as_py() == s.final_path_error
+    assert t.column("stalls")[1].as_py() == s.stalls
+
+
 def test_a_failed_chunk_is_not_retried_unless_asked(tmp_path):
     # What a chunk that could not run leaves (a worker killed three times: Dask's
     # KilledWorker): its failed record and no rows. A rerun skips it; retry_failed runs it.

@@ -359,7 +359,9 @@ class Plan:
         base = sweep.scenario
         specs = dict(sweep.axes)  # type: ignore[arg-type]
         values = {n: s.values(n, sweep.seed) for n, s in specs.items()}
-        robot = base.robot_mode is not None
+        # Robot runs: the base's, or an axis of a robot table (a laser's samples on point
+        # robots make them robots).
+        robot = base.robot_mode is not None or any(n.split(".")[0] in _ROBOT_TABLES for n in specs)
         self.array_axes = tuple(
             n for n in specs if DEG_AXES.get(n, n) in ARRAY_AXES and _numeric(n, values[n])
         )

@@ -83,7 +83,11 @@ def run_chunk(task: Task) -> ChunkResult:
                 task.chunk, error=f"{where}{type(e).__name__}: {e}", warnings=_messages(caught),
                 seconds=time.perf_counter() - start,
             )  # fmt: skip
-    metrics = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    names = list(dict.fromkeys(k for p in parts for k in p))
+    metrics = {
+        k: np.concatenate([p[k] if k in p else _failed_rows((k,), _rows(p), "")[k] for p in parts])
+        for k in names
+    }  # a group of point robots beside robot runs: null counts where they do not apply
     if arrays:
         arrays["rollout"] = np.concatenate(
             [np.arange(lo, hi, dtype=np.int64) for _, _, lo, hi in task.groups]
@@ -151,6 +155,10 @@ def _joined(
         for k in parts[0][1]
     }
     return metrics, kept
+
+
+def _rows(metrics: dict[str, np.ndarray]) -> int:
+    return len(next(iter(metrics.values())))
 
 
 def _rows_of(vary: dict[str, np.ndarray]) -> int:
