@@ -616,7 +616,9 @@ def test_a_killed_or_interrupted_command_resumes(tmp_path, how):
     again = _cli(str(f), "--out", str(out))
     text, err = again.communicate(timeout=120)
     assert again.returncode == 0, err
-    assert f"{24 - len(kept)} chunks computed" in text and f"{len(kept)} found" in text
+    left = 24 - len(kept)
+    assert f"{left} chunk{'s' if left > 1 else ''} computed" in text
+    assert f"{len(kept)} found" in text
     for name, mtime in kept.items():
         assert (out / "rollouts" / name).stat().st_mtime_ns == mtime
     clean = platoon.sweep(load_sweep(f), out=tmp_path / "clean", progress=False)

@@ -325,8 +325,8 @@ def _sweep(args: argparse.Namespace) -> int:
         else "this machine's threads"
     )
     print(
-        f"platoon: sweep {sw.name}: {plan.rollouts} rollouts of {sw.scenario.name} in "
-        f"{plan.chunks} chunks of {sw.chunk}, on {where}; writing to {out}",
+        f"platoon: sweep {sw.name}: {_count(plan.rollouts, 'rollout')} of {sw.scenario.name} "
+        f"in {_count(plan.chunks, 'chunk')} of {sw.chunk}, on {where}; writing to {out}",
         file=sys.stderr,
     )
     start = time.perf_counter()
@@ -350,7 +350,7 @@ def _sweep(args: argparse.Namespace) -> int:
             cluster.close()
     took = time.perf_counter() - start
     print(
-        f"{res.computed} chunks computed in {took:.1f} s, {res.skipped} found in {out}; "
+        f"{_count(res.computed, 'chunk')} computed in {took:.1f} s, {res.skipped} found in {out}; "
         f"{len(res.failed)} failed; table: {out / 'rollouts'} (platoon.sweeps.read_table)"
     )
     for c, msg in list(res.failed.items())[:3]:
@@ -576,6 +576,10 @@ def parser() -> argparse.ArgumentParser:
     )
     rep.set_defaults(func=_report)
     return p
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
