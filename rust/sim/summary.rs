@@ -122,6 +122,8 @@ pub struct SummaryRecorder {
     now: Vec<usize>,
     follow: Vec<usize>,
     gaps: Vec<Real>,
+    /// The gaps' ranks, for the equilibrium's targets (kept between rows).
+    gap_rank: Vec<usize>,
 }
 
 impl SummaryRecorder {
@@ -160,6 +162,7 @@ impl SummaryRecorder {
             now: Vec::new(),
             follow: Vec::new(),
             gaps: Vec::new(),
+            gap_rank: Vec::new(),
         }
     }
 
@@ -219,8 +222,13 @@ impl SummaryRecorder {
     /// circular gap on a closed path; fills `order` and `gaps`.
     fn measure_gaps(&mut self, w: &[Real]) {
         let n = w.len();
-        self.order.clear();
-        self.order.extend(0..n);
+        // From the last row's order: one total order (w, then index), so the same result
+        // from any start, and a formed platoon's rows sort in one pass (the sort is adaptive)
+        // instead of from index order each row.
+        if self.order.len() != n {
+            self.order.clear();
+            self.order.extend(0..n);
+        }
         self.order.sort_by(|&a, &b| w[a].total_cmp(&w[b]).then(a.cmp(&b)));
         self.gaps.clear();
         for k in 1..n {
@@ -296,11 +304,17 @@ impl Recorder for SummaryRecorder {
         let judged = match &self.targets {
             None => gap_err,
             Some(t) => {
-                let mut sorted = self.gaps.clone();
-                sorted.sort_by(Real::total_cmp);
+                // The gaps' ranks from the last row's (the sort is adaptive: a formed
+                // platoon's gaps keep their ranks); equal gaps swapped give the same values.
+                let (gaps, rank) = (&self.gaps, &mut self.gap_rank);
+                if rank.len() != gaps.len() {
+                    rank.clear();
+                    rank.extend(0..gaps.len());
+                }
+                rank.sort_by(|&a, &b| gaps[a].total_cmp(&gaps[b]));
                 // A NaN gap never passes (as numpy's max of NaN, then the comparison).
                 let mut worst: Real = 0.0;
-                for (g, e) in sorted.iter().zip(t) {
+                for (g, e) in rank.iter().map(|&k| gaps[k]).zip(t) {
                     let d = (g - e).abs();
                     if d.is_nan() {
                         worst = Real::NAN;
