@@ -273,13 +273,16 @@ def _by_arrays(base: Scenario, vary: Mapping[str, Any], b: int) -> dict[str, np.
         if key == "robots.seed":
             x0 = np.empty((b, n, dim))
             w0 = np.empty((b, n))
+            starts: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # a sweep repeats its seeds
             for i, seed in enumerate(a.tolist()):
-                try:
-                    x0[i], w0[i] = dataclasses.replace(base.robots, seed=seed).initial_state(
-                        base.path
-                    )
-                except ConfigError as e:
-                    raise ConfigError(f"vary[{i}].{e.field}", e.message) from None
+                if seed not in starts:
+                    try:
+                        starts[seed] = dataclasses.replace(base.robots, seed=seed).initial_state(
+                            base.path
+                        )
+                    except ConfigError as e:
+                        raise ConfigError(f"vary[{i}].{e.field}", e.message) from None
+                x0[i], w0[i] = starts[seed]
             out["x0"], out["w0"] = x0, w0
         else:
             out[name] = np.ascontiguousarray(a)
