@@ -163,9 +163,12 @@ fn into<'a>(
 }
 
 impl PySimulation {
-    /// The core simulation.
-    pub(crate) fn inner(&self) -> &AnyPointSim {
-        &self.sim
+    /// A copy of the core simulation with its state taken back from the sorted storage
+    /// (this one's `advance` calls leave it there: `AnyPointSim::advance_held`).
+    pub(crate) fn settled(&self) -> AnyPointSim {
+        let mut sim = self.sim.clone();
+        sim.settle();
+        sim
     }
 
     /// The validated spec it was built from.
@@ -324,7 +327,7 @@ impl PySimulation {
         let sim = &mut self.sim;
         py.detach(|| {
             guarded(|| {
-                sim.advance(steps, record_every, &mut frames)?;
+                sim.advance_held(steps, record_every, &mut frames)?;
                 if snapshot {
                     sim.snapshot(&mut frames);
                 }
@@ -359,7 +362,7 @@ impl PySimulation {
         let sim = &mut self.sim;
         py.detach(|| {
             guarded(|| {
-                sim.advance(steps, record_every, &mut rec)?;
+                sim.advance_held(steps, record_every, &mut rec)?;
                 if snapshot {
                     sim.snapshot(&mut rec);
                 }

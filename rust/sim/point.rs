@@ -2,7 +2,7 @@
 
 use super::clock::{drive, Clock};
 use super::lanes;
-use super::record::{Frames, Recorder, Row};
+use super::record::{Frames, Recorder, Row, Slots};
 use super::sorted::{Scatter, Sink, SortedPlatoon};
 use crate::design::{Coordination, EqualSpacing};
 use crate::error::{check_size, finite, non_negative, positive, CoreError, CoreResult};
@@ -84,6 +84,11 @@ pub struct PointSim<const D: usize> {
     /// hold the current state (instead of `state`).
     sorted: SortedPlatoon<D>,
     sorted_in: bool,
+    /// Whether `state`'s x and w are released while the sorted storage holds the state (a
+    /// held call, [`PointSim::advance_held`]): rebuilt by [`PointSim::settle`].
+    released: bool,
+    /// Whether this `advance` call leaves the state in the sorted storage.
+    hold: bool,
     /// Whether the sorted storage's order is newer than the velocity arrays' neighbourhood.
     hood_stale: bool,
     parallel: bool,
@@ -188,6 +193,8 @@ where
             rk4: Rk4Scratch::default(),
             sorted: SortedPlatoon::default(),
             sorted_in: false,
+            released: false,
+            hold: false,
             hood_stale: false,
             parallel: n >= PARALLEL_MIN_ROBOTS && spec.threads != Some(1),
             team: false,
@@ -211,9 +218,25 @@ where
         &self.field
     }
 
-    /// The current state.
+    /// The current state (after a held call, [`PointSim::settle`] first).
     pub fn state(&self) -> &State<D> {
+        debug_assert!(!self.released, "the state is held in the sorted storage: settle first");
         &self.state
+    }
+
+    /// Robots in the platoon.
+    pub fn robots(&self) -> usize {
+        if self.released {
+            self.sorted.len()
+        } else {
+            self.state.w.len()
+        }
+    }
+
+    /// Takes the state back from the sorted storage after a held call
+    /// ([`PointSim::advance_held`]); nothing to do otherwise.
+    pub fn settle(&mut self) {
+        self.unsort();
     }
 
     /// Steps taken so far.
@@ -233,6 +256,7 @@ where
 
     /// Replaces the robots' positions (the measured poses fed back into the DGVF).
     pub fn set_positions(&mut self, x: &[Vector<D>]) {
+        self.settle();
         self.state.x.copy_from_slice(x);
         self.vel_valid = false;
     }
@@ -281,6 +305,7 @@ where
     }
 
     fn ensure_velocities(&mut self) {
+        self.settle();
         if self.hood_stale {
             // The velocity arrays' neighbourhood starts from the sorted storage's order.
             let (order, start) = self.sorted.order();
@@ -339,8 +364,29 @@ where
         self.check_scale()
     }
 
+    /// [`PointSim::advance`], leaving the state in the sorted storage where the steps went
+    /// through it (Euler's and RK4's of large platoons), with `state`'s x and w released
+    /// while it is there: the next held call steps on from the storage as it is (no
+    /// gathering, no repair scan; the same steps and bits), and [`PointSim::snapshot`]
+    /// records its row straight from the storage. Whatever else reads or changes the state
+    /// takes it back first ([`PointSim::settle`]; [`PointSim::state`] needs it called).
+    pub fn advance_held<R: Recorder + Send>(
+        &mut self,
+        steps: u64,
+        record_every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
+        self.hold = true;
+        let result = self.advance(steps, record_every, frames);
+        self.hold = false;
+        result
+    }
+
     /// The largest distance of a robot from the path, and that robot: `|x - f(w)|`.
     fn largest_path_error(&self) -> (usize, Real) {
+        if self.released {
+            return self.sorted.largest_path_error(&*self.field.path);
+        }
         let path = &self.field.path;
         let mut worst = (0, 0.0);
         for (i, (x, &w)) in self.state.x.iter().zip(&self.state.w).enumerate() {
@@ -405,39 +451,53 @@ where
         }
         // The equal-spacing design steps through the general loop only (`crate::design`).
         let thesis = self.field.design.is_none();
-        if thesis
-            && self.integrator == Integrator::Euler
-            && self.state.w.len() <= BRUTE_FORCE_MAX
-            && !self.parallel
-        {
-            return self.advance_small(path, steps, every, frames);
-        }
         // Steps of a platoon the sorted walk serves go through the sorted storage (see
         // `SortedPlatoon`), recorded or not, Euler's and RK4's (unless a test sends RK4
         // through the general loop); the others through the velocity arrays, with the same
         // bits.
+        let n = self.robots();
         let period = self.field.period();
         let sortable = thesis
             && (self.integrator == Integrator::Euler || !super::sorted::rk4_general())
-            && self.state.w.len() > BRUTE_FORCE_MAX
+            && n > BRUTE_FORCE_MAX
             && period.is_none_or(|p| 2.0 * self.field.repulsion.big_r < p);
+        if !sortable {
+            self.settle();
+        }
+        if thesis && self.integrator == Integrator::Euler && n <= BRUTE_FORCE_MAX && !self.parallel {
+            return self.advance_small(path, steps, every, frames);
+        }
         let result = self.steps_with(path, steps, every, frames, sortable);
-        self.unsort();
+        if !self.hold {
+            self.unsort();
+        }
         result
     }
 
-    /// Takes the state into the sorted storage, unless it holds the state already.
+    /// Takes the state into the sorted storage, unless it holds the state already; in a held
+    /// call, then releases the state's x and w (the storage is the state until `unsort`).
     fn sort_in(&mut self) {
         if !self.sorted_in {
             let s = &self.state;
             self.sorted.load(&s.x, &s.w, s.target.period.is_some(), self.parallel);
             self.sorted_in = true;
         }
+        if self.hold && !self.released {
+            (self.state.x, self.state.w) = (Vec::new(), Vec::new());
+            self.released = true;
+        }
     }
 
-    /// Writes the sorted storage back into the state, if it holds the state.
+    /// Writes the sorted storage back into the state, if it holds the state (into the
+    /// state's arrays allocated again if they were released).
     fn unsort(&mut self) {
         if self.sorted_in {
+            if self.released {
+                let n = self.sorted.len();
+                self.state.x.resize(n, Vector::<D>::zeros());
+                self.state.w.resize(n, 0.0);
+                self.released = false;
+            }
             self.sorted.store(&mut self.state.x, &mut self.state.w, self.parallel);
             self.sorted_in = false;
             self.hood_stale = true;
@@ -519,7 +579,7 @@ where
             Commit(Real, Real),
             Record,
         }
-        let (n, dt) = (self.state.w.len(), self.dt);
+        let (n, dt) = (self.sorted.len(), self.dt);
         let mut clock = Clock::of(&self.state.target, self.step, every, dt);
         let (state, vel, vel_valid) = (&mut self.state, &mut self.vel, &mut self.vel_valid);
         let (mut left, mut then, mut failed) = (steps, Then::Nothing, false);
@@ -561,9 +621,12 @@ where
                 Some(Scatter::new(Sink::Flat(slots), n))
             } else {
                 // The state stepped from and its terms, in robot order (`state` holds them
-                // until `unsort`), for the recorder's `record`.
+                // until `unsort`, in arrays allocated again if a held call released them),
+                // for the recorder's `record`.
                 then = Then::Record;
                 sized(vel, n);
+                state.x.resize(n, Vector::<D>::zeros());
+                state.w.resize(n, 0.0);
                 let (x, w, repulsion, phi) = (&mut state.x, &mut state.w, &mut vel.repulsion, &mut vel.phi);
                 Some(Scatter::new(Sink::Arrays { x, w, repulsion, phi }, n))
             };
@@ -764,6 +827,7 @@ where
     /// What the batch lanes (`batch_lanes`) step: the field, the state and the step count (as
     /// mutable: the lanes write them back), the step length and whether the run is Euler's.
     pub(crate) fn lane_parts(&mut self) -> (&Field<D>, &mut State<D>, &mut u64, Real, bool) {
+        self.settle();
         self.vel_valid = false;
         // Not for the equal-spacing design, which the lanes do not know (`crate::design`).
         let euler = self.integrator == Integrator::Euler && !self.parallel && self.field.design.is_none();
@@ -782,11 +846,24 @@ where
 
     /// Records the current state as one row.
     ///
-    /// After sorted steps, the sorted storage is freed first (the next steps sort the robots
-    /// again: the same order, the same bits), and a recorder with slots gets the row's terms
-    /// written straight into them, without the velocity arrays: a large run's last row costs
-    /// the row and the neighbourhood, not two more copies of the platoon.
+    /// After a held call ([`PointSim::advance_held`]), a recorder with slots gets the row
+    /// straight from the sorted storage, by a step's pass without its update
+    /// ([`SortedPlatoon::record`]): what only stepping needs is freed first, then the
+    /// storage but for its order once the row is written, and the state is taken back from
+    /// the row. A large run's last row then costs the row beside the storage, nothing more.
+    /// After other sorted steps, the sorted storage is freed first (the next steps sort the
+    /// robots again: the same order, the same bits), and a recorder with slots gets the row's
+    /// terms written straight into them, without the velocity arrays.
     pub fn snapshot<R: Recorder>(&mut self, frames: &mut R) {
+        if self.sorted_in {
+            if let Some(slots) = frames.slots(self.sorted.len(), D) {
+                self.snapshot_held(slots);
+                // SAFETY: every value of the slots is written (`snapshot_held`).
+                unsafe { frames.commit(self.step as Real * self.dt, self.state.target.w_star) };
+                return;
+            }
+            self.settle();
+        }
         if self.hood_stale {
             let (order, start) = self.sorted.order();
             self.vel.hood.adopt(order, start);
@@ -821,6 +898,50 @@ where
         }
         self.ensure_velocities();
         self.record(frames);
+    }
+}
+
+impl<const D: usize> PointSim<D>
+where
+    Builtin: Dispatch<D>,
+{
+    /// [`PointSim::snapshot`]'s row from the sorted storage into `slots`, which have room
+    /// for a row of every robot: the storage then freed but for its order, the state taken
+    /// back from the row.
+    fn snapshot_held(&mut self, slots: Slots) {
+        struct Visit<'a, const D: usize> {
+            sim: &'a PointSim<D>,
+            out: Scatter<D>,
+            parallel: bool,
+        }
+        impl<const D: usize> PathVisitor<D> for Visit<'_, D> {
+            type Output = ();
+            fn visit<P: Path<D> + ?Sized>(self, path: &P) {
+                let s = self.sim;
+                // SAFETY: the slots have room for every robot's row, written by this pass
+                // alone (the caller's word).
+                unsafe {
+                    s.sorted.record(&s.field, path, s.state.target.w_star, s.dt, self.parallel, self.out)
+                };
+            }
+        }
+        let n = self.sorted.len();
+        self.sorted.release_transient();
+        if !self.released {
+            (self.state.x, self.state.w) = (Vec::new(), Vec::new());
+            self.released = true;
+        }
+        let out = Scatter::new(Sink::Flat(slots), n);
+        let path = self.field.path.clone();
+        let sim = &*self;
+        sim.pool.run(sim.parallel, |parallel| Builtin::dispatch(&*path, Visit { sim, out, parallel }));
+        self.sorted.release();
+        // SAFETY: the pass wrote the row's n * D positions and n w into the slots.
+        let (x, w) =
+            unsafe { (std::slice::from_raw_parts(slots.x, n * D), std::slice::from_raw_parts(slots.w, n)) };
+        self.state.x = x.chunks_exact(D).map(Vector::<D>::from_column_slice).collect();
+        self.state.w = w.to_vec();
+        (self.sorted_in, self.released, self.hood_stale) = (false, false, true);
     }
 }
 
@@ -874,8 +995,8 @@ impl AnyPointSim {
     /// Robots in the platoon.
     pub fn robots(&self) -> usize {
         match self {
-            AnyPointSim::D2(s) => s.state().w.len(),
-            AnyPointSim::D3(s) => s.state().w.len(),
+            AnyPointSim::D2(s) => s.robots(),
+            AnyPointSim::D3(s) => s.robots(),
         }
     }
 
@@ -935,6 +1056,27 @@ impl AnyPointSim {
         match self {
             AnyPointSim::D2(s) => s.advance(steps, record_every, frames),
             AnyPointSim::D3(s) => s.advance(steps, record_every, frames),
+        }
+    }
+
+    /// See [`PointSim::advance_held`].
+    pub fn advance_held<R: Recorder + Send>(
+        &mut self,
+        steps: u64,
+        record_every: u64,
+        frames: &mut R,
+    ) -> CoreResult<()> {
+        match self {
+            AnyPointSim::D2(s) => s.advance_held(steps, record_every, frames),
+            AnyPointSim::D3(s) => s.advance_held(steps, record_every, frames),
+        }
+    }
+
+    /// See [`PointSim::settle`].
+    pub fn settle(&mut self) {
+        match self {
+            AnyPointSim::D2(s) => s.settle(),
+            AnyPointSim::D3(s) => s.settle(),
         }
     }
 

@@ -218,6 +218,74 @@ impl<const D: usize> SortedPlatoon<D> {
         (&self.id, self.start)
     }
 
+    /// Robots in storage (0 once [`Self::release`]d).
+    pub fn len(&self) -> usize {
+        self.w.len()
+    }
+
+    /// Frees what only stepping needs: the next w, the counting sort's spare storage and
+    /// buckets, RK4's stages (each allocated again on its next use).
+    pub fn release_transient(&mut self) {
+        self.next = Vec::new();
+        self.spare = Spare::default();
+        self.stages = rk4::Stages::default();
+    }
+
+    /// Frees the storage but for the order (robots by position, and the start), which the
+    /// next [`Self::load`] starts from.
+    pub fn release(&mut self) {
+        self.release_transient();
+        (self.x, self.w) = (Vec::new(), Vec::new());
+    }
+
+    /// The largest distance of a robot from the path and that robot, `|x - f(w)|`, as
+    /// [`crate::sim::PointSim`] finds it in robot order: the first robot (smallest index) of
+    /// the largest error, robot 0 when no error is above 0.
+    pub fn largest_path_error(&self, path: &dyn Path<D>) -> (usize, Real) {
+        let mut worst = (0, 0.0);
+        for ((x, &w), &i) in self.x.iter().zip(&self.w).zip(&self.id) {
+            let e = (x - path.position(w)).norm();
+            if e > worst.1 || (e == worst.1 && e > 0.0 && (i as usize) < worst.0) {
+                worst = (i as usize, e);
+            }
+        }
+        worst
+    }
+
+    /// Writes the row of the stored state into `out` (every robot's x, w, repulsion term
+    /// and path error, at its index): the terms from the same pass as a step's
+    /// ([`step_chunk`] with its row), its update into a chunk's copy and dropped, so the
+    /// row has the bits of a step's (and of the general loop's). On the current rayon pool
+    /// with `parallel`.
+    ///
+    /// # Safety
+    /// `out`'s arrays hold every robot, and nothing else accesses them meanwhile.
+    pub unsafe fn record<P: Path<D> + ?Sized>(
+        &self,
+        field: &Field<D>,
+        path: &P,
+        w_star: Real,
+        dt: Real,
+        parallel: bool,
+        out: Scatter<D>,
+    ) {
+        let n = self.w.len();
+        let from = From { field, path, w: &self.w, id: &self.id, start: self.start, w_star, dt };
+        let chunk = |first: usize| {
+            let len = PAR_CHUNK.min(n - first);
+            let mut xs = self.x[first..first + len].to_vec();
+            let mut wn = vec![0.0; len];
+            // SAFETY: `out` holds every robot (the caller's word), and each robot is at one
+            // position only, handled by one chunk only.
+            unsafe { step_chunk::<D, P, true>(&from, first, &mut xs, &mut wn, out) };
+        };
+        if parallel {
+            (0..n.div_ceil(PAR_CHUNK)).into_par_iter().for_each(|c| chunk(c * PAR_CHUNK));
+        } else {
+            (0..n.div_ceil(PAR_CHUNK)).for_each(|c| chunk(c * PAR_CHUNK));
+        }
+    }
+
     /// Steps one at a time (on several threads with `parallel`, a fork-join each), with
     /// `between` as for [`Self::steps_team`].
     ///
