@@ -16,12 +16,13 @@ from platoon.simulate import _build, _MemorySink
 
 #: 2 * 10^6 robots, 20 steps, two rows recorded (the start and the end: 96 bytes a robot).
 N, STEPS = 2_000_000, 20
-#: Bytes a robot the run may take over its start, live: the two rows (96), the state and
-#: the sorted storage with the counting sort's spare (not all at once), and a margin. It
-#: took 340-360 when the rows were copied in the core, then concatenated; the live peak is
-#: 143 +- 1 at 1, 2 and 16 threads (with glibc's defaults, 180: what its thread arenas keep).
+#: Bytes a robot the run may take over its start, live: the two rows (96), one copy of the
+#: state (the sorted storage, 28, while the last row is written from it; the state and the
+#: storage's order after), and a margin. It took 340-360 when the rows were copied in the
+#: core, then concatenated, and 143 +- 1 while the state stood beside the sorted storage and
+#: the last row was recorded from the state; the live peak is 125 at 1 and 2 threads.
 #: Read from VmHWM: ru_maxrss carried pytest's own size into the child (228-295 in full runs).
-MOST_BYTES_PER_ROBOT = 160
+MOST_BYTES_PER_ROBOT = 140
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the VmHWM reset is Linux's")

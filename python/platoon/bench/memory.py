@@ -13,8 +13,8 @@ By default the child runs with glibc's mmap threshold fixed at 1 MiB
 (``MALLOC_MMAP_THRESHOLD_``), so that every large buffer is its own mapping, returned when
 freed, and the peak is what the run holds live. With glibc's defaults the threshold grows
 with each large buffer freed, later buffers come from the heaps of the threads' arenas, which
-keep them after a free: 180 bytes a robot against a live 143 +- 1 at any thread count (1, 2
-or 16). ``platoon bench memory`` prints both.
+keep them after a free (180 bytes a robot against a live 143 +- 1 before the last row came
+from the sorted storage, at any thread count). ``platoon bench memory`` prints both.
 """
 
 from __future__ import annotations

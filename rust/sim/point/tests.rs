@@ -383,6 +383,20 @@ fn sorted_storage_steps_equal_recorded_steps_bit_for_bit() {
                 let mut frames = sim.frames(64);
                 sim.advance(60, every, &mut frames).unwrap();
                 sim.snapshot(&mut frames);
+                sim.advance(3, 1, &mut Discard).unwrap();
+                // Held calls (the binding's): the state kept in the sorted storage between
+                // them, the last row from it; the same rows, and the same state on after it
+                // (rows through the state's arrays, then the state taken back).
+                let mut held = PointSimSpec { threads, ..s.clone() }.build().unwrap();
+                let mut held_frames = held.frames(64);
+                for k in [1, 4, 25, 30] {
+                    held.advance_held(k, every, &mut held_frames).unwrap();
+                }
+                held.snapshot(&mut held_frames);
+                assert_eq!(held_frames, frames, "held calls, every {every}");
+                held.advance_held(3, 1, &mut Discard).unwrap();
+                held.settle();
+                assert_eq!(held.state_flat(), sim.state_flat(), "held calls, on after the last row");
                 // A recorder without slots (rows through the state's arrays) records the same.
                 let mut sim = PointSimSpec { threads, ..s.clone() }.build().unwrap();
                 let mut by_row = ByRow(sim.frames(64));
@@ -732,6 +746,14 @@ fn sorted_rk4_steps_equal_the_general_loop_bit_for_bit() {
                     sim.advance(steps, every, &mut by_row).unwrap();
                     sim.snapshot(&mut by_row);
                     assert!(frame_bits(&by_row.0) == frame_bits(&frames), "{label}: rows by `record`");
+                    // Held calls (the binding's), the last row from the sorted storage.
+                    let mut held = PointSimSpec { threads, ..s.clone() }.build().unwrap();
+                    let mut held_frames = held.frames(64);
+                    for k in [1, 10, 13] {
+                        held.advance_held(k, every, &mut held_frames).unwrap();
+                    }
+                    held.snapshot(&mut held_frames);
+                    assert!(frame_bits(&held_frames) == frame_bits(&frames), "{label}: held calls");
                 }
                 let w = |k: usize| &reference.w[k * n..(k + 1) * n];
                 let order = |k: usize| {
