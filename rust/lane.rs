@@ -10,6 +10,9 @@
 use crate::math::Real;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
+/// f64 lanes of one AVX2 vector ([`F64x4`]).
+pub(crate) const WIDTH: usize = 4;
+
 /// A number of one or more lanes, each an `f64`.
 pub(crate) trait Lane:
     Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Div<Output = Self> + Neg<Output = Self>
@@ -97,47 +100,82 @@ impl Lane for Real {
 }
 
 #[cfg(target_arch = "x86_64")]
-pub(crate) use avx2::{Avx2, F64x4};
+pub(crate) use avx2::{Avx2, F64x4, Mask4};
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::Lane;
-    use crate::math::Real;
+    use super::{Lane, WIDTH};
+    use crate::math::{Real, Vector};
     use std::arch::x86_64::*;
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
-    /// Proof that this CPU has AVX2: made only by [`Avx2::detect`] (which checks) or by code
-    /// that is itself only reached on such a CPU ([`Avx2::assume`]).
+    /// Proof that this CPU has AVX2: made only by [`Avx2::detect`] (which checks) or by
+    /// [`Avx2::here`] (callable without `unsafe` only from AVX2 code). Every [`F64x4`] and
+    /// [`Mask4`] carries one, so their operations, AVX2 instructions, are safe.
     #[derive(Debug, Clone, Copy)]
     pub(crate) struct Avx2(());
 
     impl Avx2 {
+        /// The proof, in an AVX2 function: a safe `#[target_feature]` function, which safe
+        /// code can call only from functions compiled for AVX2 themselves (the compiler checks
+        /// it), so no `unsafe` is needed where the vectorised loops take their token.
+        #[target_feature(enable = "avx2")]
+        #[inline]
+        pub(crate) fn here() -> Avx2 {
+            Avx2(())
+        }
+
+        /// `v` in every lane.
+        #[inline(always)]
+        pub(crate) fn splat(self, v: Real) -> F64x4 {
+            self.array([v; WIDTH])
+        }
+
+        /// Lane l holds `a[l]` (a plain copy: no AVX instruction of its own, so the compiler
+        /// picks the loads or the broadcast).
+        #[inline(always)]
+        pub(crate) fn array(self, a: [Real; WIDTH]) -> F64x4 {
+            // SAFETY: both are 4 f64 in the same order.
+            F64x4(unsafe { std::mem::transmute::<[Real; WIDTH], __m256d>(a) }, self)
+        }
+
+        /// The four values `v[0..4]` (`vmovupd`; a slice reference, so always in bounds).
+        #[inline(always)]
+        pub(crate) fn load(self, v: &[Real; WIDTH]) -> F64x4 {
+            // SAFETY: `v` is 4 readable f64 (no alignment needed), on a CPU with AVX2.
+            F64x4(unsafe { _mm256_loadu_pd(v.as_ptr()) }, self)
+        }
+
+        /// Up to [`WIDTH`] values in lanes (missing lanes 0).
+        #[inline(always)]
+        pub(crate) fn padded(self, v: &[Real]) -> F64x4 {
+            self.array(std::array::from_fn(|l| if l < v.len() { v[l] } else { 0.0 }))
+        }
+
+        /// `v[l][d]` of up to [`WIDTH`] vectors by coordinate: lane l of entry d (missing
+        /// lanes 0).
+        #[inline(always)]
+        pub(crate) fn coordinates<const D: usize>(self, v: &[Vector<D>]) -> [F64x4; D] {
+            std::array::from_fn(|d| self.array(std::array::from_fn(|l| if l < v.len() { v[l][d] } else { 0.0 })))
+        }
+
+        /// A lane mask from a vector of all-ones and all-zeros lanes (an integer comparison's
+        /// result, as the batch's ranks make).
+        #[inline(always)]
+        pub(crate) fn mask_of(self, m: __m256d) -> Mask4 {
+            Mask4(m, self)
+        }
+
         /// The proof, when this CPU has AVX2 and `PLATOON_SIMD` does not turn the vectorised
-        /// loops off ([`crate::cpu::available`]).
-        #[cfg(test)]
+        /// loops off, for values made outside AVX2 code ([`crate::cpu::available`]).
         pub(crate) fn detect() -> Option<Avx2> {
             crate::cpu::available().then_some(Avx2(()))
         }
 
-        /// The proof, in code that runs only on a CPU with AVX2.
-        /// # Safety
-        /// The CPU must support AVX2: callers are AVX2 code (`#[target_feature(enable =
-        /// "avx2")]` functions, or `unsafe fn`s whose contract says so).
+        /// A lane mask, true where `on`.
         #[inline(always)]
-        pub(crate) unsafe fn assume() -> Avx2 {
-            Avx2(())
-        }
-
-        /// The four values of `v` as lanes.
-        #[inline(always)]
-        pub(crate) fn lanes(self, v: __m256d) -> F64x4 {
-            F64x4(v, self)
-        }
-
-        /// [`Avx2::lanes`] of each of `D` vectors.
-        #[inline(always)]
-        pub(crate) fn each<const D: usize>(self, v: [__m256d; D]) -> [F64x4; D] {
-            v.map(|v| F64x4(v, self))
+        pub(crate) fn mask(self, on: [bool; WIDTH]) -> Mask4 {
+            Mask4(self.array(on.map(|b| f64::from_bits(if b { u64::MAX } else { 0 }))).0, self)
         }
     }
 
@@ -153,18 +191,136 @@ mod avx2 {
     pub(crate) struct Mask4(__m256d, Avx2);
 
     impl F64x4 {
-        /// The vector.
+        /// The vector (for the integer operations of the batch's summaries, which have no
+        /// lane operation).
         #[inline(always)]
         pub(crate) fn raw(self) -> __m256d {
             self.0
         }
+
+        /// The proof this value carries.
+        #[inline(always)]
+        pub(crate) fn token(self) -> Avx2 {
+            self.1
+        }
+
+        /// The four lanes.
+        #[inline(always)]
+        pub(crate) fn to_array(self) -> [Real; WIDTH] {
+            // SAFETY: both are 4 f64 in the same order.
+            unsafe { std::mem::transmute::<__m256d, [Real; WIDTH]>(self.0) }
+        }
+
+        /// `self` where `m`, +0 elsewhere (`vandpd`).
+        #[inline(always)]
+        pub(crate) fn keep(self, m: Mask4) -> F64x4 {
+            // SAFETY: a register-only AVX operation, on a CPU with AVX2 (the token).
+            F64x4(unsafe { _mm256_and_pd(self.0, m.0) }, self.1)
+        }
+
+        /// `self` with the sign flipped in the lanes where `on` (`vxorpd` with -0 there).
+        #[inline(always)]
+        pub(crate) fn negate_where(self, on: [bool; WIDTH]) -> F64x4 {
+            let signs = self.1.array(on.map(|b| if b { -0.0 } else { 0.0 }));
+            // SAFETY: as in `keep`.
+            F64x4(unsafe { _mm256_xor_pd(self.0, signs.0) }, self.1)
+        }
+
+        /// `!(self > o)` lane by lane (true for NaN).
+        #[inline(always)]
+        pub(crate) fn not_gt(self, o: F64x4) -> Mask4 {
+            self.cmp::<_CMP_NGT_UQ>(o)
+        }
+
+        /// `self == o` lane by lane (false for NaN).
+        #[inline(always)]
+        pub(crate) fn eq(self, o: F64x4) -> Mask4 {
+            self.cmp::<_CMP_EQ_OQ>(o)
+        }
+
+        /// Whether each lane is NaN.
+        #[inline(always)]
+        pub(crate) fn is_nan(self) -> Mask4 {
+            self.cmp::<_CMP_UNORD_Q>(self)
+        }
+
+        /// `if self > o { self } else { o }` lane by lane (`maxpd`: `o` when either is NaN).
+        #[inline(always)]
+        pub(crate) fn max(self, o: F64x4) -> F64x4 {
+            // SAFETY: as in `keep`.
+            F64x4(unsafe { _mm256_max_pd(self.0, o.0) }, self.1)
+        }
+
+        /// The square root of each lane (`sqrtpd`, correctly rounded as `f64::sqrt`).
+        #[inline(always)]
+        pub(crate) fn sqrt(self) -> F64x4 {
+            // SAFETY: as in `keep`.
+            F64x4(unsafe { _mm256_sqrt_pd(self.0) }, self.1)
+        }
+
+        /// Lanes rearranged (`vpermpd`): lane l of the result is lane `(SEL >> 2 l) & 3` of
+        /// `self`.
+        #[inline(always)]
+        pub(crate) fn permute<const SEL: i32>(self) -> F64x4 {
+            // SAFETY: as in `keep` (`vpermpd` is AVX2, which the token proves).
+            F64x4(unsafe { _mm256_permute4x64_pd::<SEL>(self.0) }, self.1)
+        }
+
+        /// Lane l of `o` where bit l of `PICK` is set, of `self` elsewhere (`vblendpd`).
+        #[inline(always)]
+        pub(crate) fn blend<const PICK: i32>(self, o: F64x4) -> F64x4 {
+            // SAFETY: as in `keep`.
+            F64x4(unsafe { _mm256_blend_pd::<PICK>(self.0, o.0) }, self.1)
+        }
+
+        /// The 4 x 4 transpose: lane l of vector k becomes lane k of vector l.
+        #[inline(always)]
+        pub(crate) fn transpose(b: [F64x4; WIDTH]) -> [F64x4; WIDTH] {
+            let v = b[0].1;
+            // SAFETY: register-only AVX operations, on a CPU with AVX2 (the token).
+            let t = unsafe {
+                let t0 = _mm256_unpacklo_pd(b[0].0, b[1].0);
+                let t1 = _mm256_unpackhi_pd(b[0].0, b[1].0);
+                let t2 = _mm256_unpacklo_pd(b[2].0, b[3].0);
+                let t3 = _mm256_unpackhi_pd(b[2].0, b[3].0);
+                [
+                    _mm256_permute2f128_pd::<0x20>(t0, t2),
+                    _mm256_permute2f128_pd::<0x20>(t1, t3),
+                    _mm256_permute2f128_pd::<0x31>(t0, t2),
+                    _mm256_permute2f128_pd::<0x31>(t1, t3),
+                ]
+            };
+            t.map(|t| F64x4(t, v))
+        }
     }
 
     impl Mask4 {
-        /// The mask as a vector.
+        /// Both.
         #[inline(always)]
-        pub(crate) fn raw(self) -> __m256d {
-            self.0
+        pub(crate) fn and(self, o: Mask4) -> Mask4 {
+            // SAFETY: a register-only AVX operation, on a CPU with AVX2 (the token).
+            Mask4(unsafe { _mm256_and_pd(self.0, o.0) }, self.1)
+        }
+
+        /// Either.
+        #[inline(always)]
+        pub(crate) fn or(self, o: Mask4) -> Mask4 {
+            // SAFETY: as in `and`.
+            Mask4(unsafe { _mm256_or_pd(self.0, o.0) }, self.1)
+        }
+
+        /// `self` and not `o` (`vandnpd`).
+        #[inline(always)]
+        pub(crate) fn and_not(self, o: Mask4) -> Mask4 {
+            // SAFETY: as in `and`.
+            Mask4(unsafe { _mm256_andnot_pd(o.0, self.0) }, self.1)
+        }
+
+        /// One bit per lane, lane l's at bit l (`vmovmskpd`).
+        #[inline(always)]
+        pub(crate) fn bits(self) -> i32 {
+            // SAFETY: as in `and`.
+            unsafe { _mm256_movemask_pd(self.0) }
         }
     }
 

@@ -295,7 +295,7 @@ mod tests {
         let Some(avx2) = Avx2::detect() else { return };
         for block in awkward().windows(4) {
             let lanes: [Real; 4] = block.try_into().unwrap();
-            let got = to_array(four(avx2.lanes(from_array(lanes))).raw());
+            let got = four(avx2.array(lanes)).to_array();
             for (l, &x) in lanes.iter().enumerate() {
                 assert!(same(got[l], one(x)), "{x}: {} vs {}", got[l], one(x));
             }
@@ -304,8 +304,6 @@ mod tests {
 
     #[cfg(target_arch = "x86_64")]
     use crate::lane::{Avx2, F64x4};
-    #[cfg(target_arch = "x86_64")]
-    use crate::simd::{from_array, to_array};
 
     #[test]
     #[cfg(target_arch = "x86_64")]

@@ -23,7 +23,6 @@ pub mod pool;
 pub mod repulsion;
 pub mod robot;
 pub mod sim;
-mod simd;
 pub mod target;
 mod team;
 pub mod world;

@@ -89,7 +89,6 @@ def test_the_core_module_graph_has_no_cycles():
     for node in (
         "field",
         "neighbors",
-        "simd",
         "law",
         "lane",
         "sim::point",
@@ -97,7 +96,7 @@ def test_the_core_module_graph_has_no_cycles():
         "sim::sorted",
     ):
         assert node in graph, node
-    assert "law" in graph["field"] and "simd" in graph["neighbors"]
+    assert "law" in graph["field"] and "lane" in graph["neighbors"]
     assert {"sim::lanes", "sim::sorted", "sim::record"} <= graph["sim::point"]
     assert _cycle(graph) is None, " -> ".join(_cycle(graph) or [])
 

@@ -71,9 +71,9 @@ pub fn eval_lanes_wide<const D: usize, P: Path<D>>(
         ) -> ([Vector<D>; LANES], [Vector<D>; LANES]) {
             path.eval_lanes_inline(w)
         }
-        if crate::simd::available() {
+        if crate::cpu::available() {
             // SAFETY: `avx2` is safe code whose only precondition is its `#[target_feature]`:
-            // that the CPU has AVX2, which `simd::available` has just checked.
+            // that the CPU has AVX2, which `cpu::available` has just checked.
             return unsafe { avx2(path, w) };
         }
     }

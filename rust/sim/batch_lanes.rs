@@ -1,5 +1,5 @@
 //! Batches of small platoons stepped four rollouts at a time: one rollout per AVX2 lane, each
-//! robot's coordinate an `__m256d` over the four rollouts (the lane loop of `sim::lanes` puts
+//! robot's coordinate an `F64x4` over the four rollouts (the lane loop of `sim::lanes` puts
 //! the robots of one rollout in the lanes instead).
 //!
 //! A rollout of 3 robots is a chain of dependent steps; four rollouts side by side are four
@@ -16,34 +16,33 @@
 use super::point::{AnyPointSim, PointSim};
 use super::summary::SummaryRecorder;
 use crate::error::CoreResult;
-use crate::lane::{Avx2, F64x4, Lane};
+use crate::lane::{Avx2, F64x4, Lane, Mask4};
 use crate::law::{self, LaneGains, Radii, Terms};
 use crate::math::{Real, Vector, LANES};
 use crate::path::{Builtin, Dispatch, Path, PathVisitor};
 use crate::repulsion::RepulsionKind;
-use crate::simd::{from_array, splat, to_array, wrap_lanes};
 use std::arch::x86_64::*;
 use std::sync::Arc;
 
 /// Rollouts per lane set.
-pub(crate) const WIDTH: usize = crate::simd::WIDTH;
+pub(crate) const WIDTH: usize = crate::lane::WIDTH;
 /// Most robots per rollout the lanes take.
 pub(crate) const MAX_ROBOTS: usize = 4;
 
-pub(crate) use crate::simd::available;
+pub(crate) use crate::cpu::available;
 
 /// The per-rollout gains and radii, one lane each.
 struct Params<const D: usize> {
-    k: [__m256d; D],
-    speed: __m256d,
+    k: [F64x4; D],
+    speed: F64x4,
     /// C Kw, as `Field::terms` forms it.
-    ckw: __m256d,
+    ckw: F64x4,
     /// Kw D.
-    kwd: __m256d,
-    r: __m256d,
-    r_top: __m256d,
-    big_r: __m256d,
-    alpha_max: __m256d,
+    kwd: F64x4,
+    r: F64x4,
+    r_top: F64x4,
+    big_r: F64x4,
+    alpha_max: F64x4,
     paper: bool,
 }
 
@@ -52,55 +51,50 @@ struct Summaries<const N: usize> {
     first_tail: usize,
     row: usize,
     period: Option<Real>,
-    tol_path: __m256d,
-    tol_gap: __m256d,
-    d_opt: __m256d,
+    tol_path: F64x4,
+    tol_gap: F64x4,
+    d_opt: F64x4,
     t_tail: Real,
     t_last: Real,
-    last_err: __m256d,
-    tail_err: __m256d,
+    last_err: F64x4,
+    tail_err: F64x4,
     /// The candidate time, NaN for none.
-    candidate: __m256d,
-    gap_min: __m256d,
-    gap_max: __m256d,
-    gap_err: __m256d,
+    candidate: F64x4,
+    gap_min: F64x4,
+    gap_max: F64x4,
+    gap_err: F64x4,
     /// The tail's first order, as [`order_code`] writes it.
     reference: [u32; WIDTH],
     settled: [bool; WIDTH],
-    rel_prev: [__m256d; N],
-    rel_sum: [__m256d; N],
+    rel_prev: [F64x4; N],
+    rel_sum: [F64x4; N],
     // The properties (see `SummaryRecorder::record_properties`): candidates NaN for none.
-    r: __m256d,
-    big_r: __m256d,
-    tol_rate: __m256d,
-    min_gap: __m256d,
-    sep_since: __m256d,
-    path_since: __m256d,
-    spacing_since: __m256d,
-    rate_since: __m256d,
+    r: F64x4,
+    big_r: F64x4,
+    tol_rate: F64x4,
+    min_gap: F64x4,
+    sep_since: F64x4,
+    path_since: F64x4,
+    spacing_since: F64x4,
+    rate_since: F64x4,
     order_since: [Real; WIDTH],
     /// The last row's order, as [`order_code`] writes it.
     order_prev: [u32; WIDTH],
-    rel_last: [__m256d; N],
+    rel_last: [F64x4; N],
     t_prev: Real,
 }
 
-/// A `since` candidate (NaN for none) after a row at `t` where `ok` (a mask) held or not.
-/// # Safety
-/// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
+/// A `since` candidate (NaN for none) after a row at `t` where `ok` held or not.
 #[inline(always)]
-unsafe fn held_since(t: Real, since: __m256d, ok: __m256d) -> __m256d {
-    // SAFETY: register-only AVX operations; the caller guarantees AVX2.
-    unsafe {
-        let none = _mm256_cmp_pd::<_CMP_UNORD_Q>(since, since);
-        _mm256_blendv_pd(splat(Real::NAN), _mm256_blendv_pd(since, splat(t), none), ok)
-    }
+fn held_since(t: Real, since: F64x4, ok: Mask4) -> F64x4 {
+    let none = since.is_nan();
+    F64x4::choose(ok, F64x4::choose(none, since.splat(t), since), since.splat(Real::NAN))
 }
 
 /// Lane `l` of `v`.
 #[inline(always)]
-fn lane(v: __m256d, l: usize) -> Real {
-    to_array(v)[l]
+fn lane(v: F64x4, l: usize) -> Real {
+    v.to_array()[l]
 }
 
 /// Robots' ranks (0..n) as a number: 3 bits each, robot 0 lowest; on a closed path relative to
@@ -156,14 +150,14 @@ fn ranks_of(reference: &[usize], closed: bool) -> Vec<i64> {
 impl<const N: usize> Summaries<N> {
     /// The lane set's summaries from the rollouts' recorders (`recs[l]` for lane l; the padding
     /// lanes repeat the last).
-    fn load(recs: &[&SummaryRecorder]) -> Self {
-        let get = |f: &dyn Fn(&SummaryRecorder) -> Real| -> __m256d {
-            from_array(std::array::from_fn(|l| f(recs[l.min(recs.len() - 1)])))
+    fn load(v: Avx2, recs: &[&SummaryRecorder]) -> Self {
+        let get = |f: &dyn Fn(&SummaryRecorder) -> Real| -> F64x4 {
+            v.array(std::array::from_fn(|l| f(recs[l.min(recs.len() - 1)])))
         };
         let r0 = recs[0];
         let period = r0.spec.period;
         let started = r0.row > r0.first_tail;
-        let per_robot = |f: &dyn Fn(&SummaryRecorder, usize) -> Real| -> [__m256d; N] {
+        let per_robot = |f: &dyn Fn(&SummaryRecorder, usize) -> Real| -> [F64x4; N] {
             std::array::from_fn(|i| get(&|r| if started { f(r, i) } else { 0.0 }))
         };
         Summaries {
@@ -229,7 +223,7 @@ impl<const N: usize> Summaries<N> {
             r.gap_max = lane(self.gap_max, l);
             r.gap_err = lane(self.gap_err, l);
             r.settled = self.settled[l];
-            let some = |v: __m256d| {
+            let some = |v: F64x4| {
                 let c = lane(v, l);
                 if c.is_nan() {
                     None
@@ -257,189 +251,190 @@ impl<const N: usize> Summaries<N> {
     }
 
     /// `SummaryRecorder::record` for the four rollouts' rows.
-    /// # Safety
-    /// The CPU must support AVX2: called from AVX2 code, into which it is inlined.
     #[inline(always)]
     #[allow(clippy::needless_range_loop)]
-    unsafe fn record<const D: usize>(
-        &mut self,
-        t: Real,
-        w: &[__m256d; N],
-        w_star: __m256d,
-        phi: &[[__m256d; D]; N],
-    ) {
-        // SAFETY: the intrinsics here are register-only AVX and AVX2 operations (no memory
-        // access), and `wrap_lanes` asks no more: their one precondition is a CPU with AVX2,
-        // which the caller guarantees (this function's contract). The `transmute` turns an
-        // `__m256i` into `[i64; WIDTH]`: the same 32 bytes, every bit pattern a valid value of
-        // both.
-        unsafe {
-            // max over robots of |phi| (nalgebra's norm: the squares summed from the first), as the
-            // square root of the largest square, as the scalar recorder takes it.
-            let mut err_sq = splat(0.0);
-            for p in phi {
-                let mut sq = _mm256_mul_pd(p[0], p[0]);
-                for c in &p[1..] {
-                    sq = _mm256_add_pd(sq, _mm256_mul_pd(*c, *c));
-                }
-                // f64::max(acc, e): the accumulator where e is NaN, as maxpd's second operand.
-                err_sq = _mm256_max_pd(sq, err_sq);
+    fn record<const D: usize>(&mut self, t: Real, w: &[F64x4; N], w_star: F64x4, phi: &[[F64x4; D]; N]) {
+        let v = w_star.token();
+        // max over robots of |phi| (nalgebra's norm: the squares summed from the first), as the
+        // square root of the largest square, as the scalar recorder takes it.
+        let mut err_sq = v.splat(0.0);
+        for p in phi {
+            let mut sq = p[0] * p[0];
+            for c in &p[1..] {
+                sq = sq + *c * *c;
             }
-            let err = _mm256_sqrt_pd(err_sq);
-            // Ranks by w (total order, ties by index): rank_i = #{k < i: w_k <= w_i} + #{k > i: w_k < w_i}.
-            // (Plain loops, not `array::from_fn`: its closures are not AVX2 code, so the intrinsics
-            // in them would be calls.)
-            let mut keys = [_mm256_setzero_si256(); N];
-            for i in 0..N {
-                let b = _mm256_castpd_si256(w[i]);
-                let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), b);
-                keys[i] = _mm256_xor_si256(b, _mm256_and_si256(neg, _mm256_set1_epi64x(i64::MAX)));
+            // f64::max(acc, e): the accumulator where e is NaN, as maxpd's second operand.
+            err_sq = sq.max(err_sq);
+        }
+        let err = err_sq.sqrt();
+        let (rank, codes) = ranks(w, self.period.is_some());
+        // The gaps between neighbours in w order (and across the seam on a closed path, then
+        // the first largest dropped), their error from d_opt, smallest and largest.
+        let (mut gap_err, mut gap_min, mut gap_max) = (v.splat(0.0), v.splat(Real::NAN), v.splat(Real::NAN));
+        if N >= 2 {
+            let mut sorted = [v.splat(0.0); N];
+            for (j, s) in sorted.iter_mut().enumerate() {
+                for i in 0..N {
+                    *s = F64x4::choose(rank[i][j], w[i], *s);
+                }
             }
-            let mut rank = [_mm256_setzero_si256(); N];
-            for i in 0..N {
-                let mut r = _mm256_set1_epi64x(i as i64);
-                for k in 0..N {
-                    if k < i {
-                        r = _mm256_add_epi64(r, _mm256_cmpgt_epi64(keys[k], keys[i]));
-                    } else if k > i {
-                        r = _mm256_sub_epi64(r, _mm256_cmpgt_epi64(keys[i], keys[k]));
-                    }
-                }
-                rank[i] = r;
+            let mut gaps = [v.splat(0.0); MAX_ROBOTS];
+            for j in 1..N {
+                gaps[j - 1] = sorted[j] - sorted[j - 1];
             }
-            // The gaps between neighbours in w order (and across the seam on a closed path, then
-            // the first largest dropped), their error from d_opt, smallest and largest.
-            let (mut gap_err, mut gap_min, mut gap_max) = (splat(0.0), splat(Real::NAN), splat(Real::NAN));
-            if N >= 2 {
-                let mut sorted = [splat(0.0); N];
-                for (j, s) in sorted.iter_mut().enumerate() {
-                    for i in 0..N {
-                        let at =
-                            _mm256_castsi256_pd(_mm256_cmpeq_epi64(rank[i], _mm256_set1_epi64x(j as i64)));
-                        *s = _mm256_blendv_pd(*s, w[i], at);
-                    }
-                }
-                let mut gaps = [splat(0.0); MAX_ROBOTS];
-                for j in 1..N {
-                    gaps[j - 1] = _mm256_sub_pd(sorted[j], sorted[j - 1]);
-                }
-                let mut count = N - 1;
-                let mut dropped = [splat(0.0); MAX_ROBOTS];
-                if let Some(p) = self.period {
-                    gaps[count] = _mm256_sub_pd(_mm256_add_pd(sorted[0], splat(p)), sorted[N - 1]);
-                    count += 1;
-                    // np.argmax: the first largest.
-                    for k in 0..count {
-                        let mut first = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
-                        for j in 0..count {
-                            let beats = if j < k {
-                                _mm256_cmp_pd::<_CMP_GT_OQ>(gaps[k], gaps[j])
-                            } else if j > k {
-                                _mm256_cmp_pd::<_CMP_GE_OQ>(gaps[k], gaps[j])
-                            } else {
-                                continue;
-                            };
-                            first = _mm256_and_pd(first, beats);
-                        }
-                        dropped[k] = first;
-                    }
-                }
-                gap_err = splat(0.0);
-                (gap_min, gap_max) = (splat(Real::INFINITY), splat(Real::NEG_INFINITY));
+            let mut count = N - 1;
+            let mut dropped = [v.mask([false; WIDTH]); MAX_ROBOTS];
+            if let Some(p) = self.period {
+                gaps[count] = (sorted[0] + v.splat(p)) - sorted[N - 1];
+                count += 1;
+                // np.argmax: the first largest.
                 for k in 0..count {
-                    let g = gaps[k];
-                    let e = _mm256_andnot_pd(splat(-0.0), _mm256_sub_pd(g, self.d_opt));
-                    gap_err = _mm256_max_pd(_mm256_blendv_pd(e, splat(0.0), dropped[k]), gap_err);
-                    gap_min = _mm256_min_pd(_mm256_blendv_pd(g, splat(Real::INFINITY), dropped[k]), gap_min);
-                    gap_max =
-                        _mm256_max_pd(_mm256_blendv_pd(g, splat(Real::NEG_INFINITY), dropped[k]), gap_max);
+                    let mut first = v.mask([true; WIDTH]);
+                    for j in 0..count {
+                        let beats = if j < k {
+                            gaps[k].gt(gaps[j])
+                        } else if j > k {
+                            gaps[k].ge(gaps[j])
+                        } else {
+                            continue;
+                        };
+                        first = first.and(beats);
+                    }
+                    dropped[k] = first;
                 }
             }
-            let within = _mm256_and_pd(
-                _mm256_cmp_pd::<_CMP_LT_OQ>(err, self.tol_path),
-                _mm256_cmp_pd::<_CMP_LT_OQ>(gap_err, self.tol_gap),
-            );
-            let none = _mm256_cmp_pd::<_CMP_UNORD_Q>(self.candidate, self.candidate);
-            self.candidate =
-                _mm256_blendv_pd(splat(Real::NAN), _mm256_blendv_pd(self.candidate, splat(t), none), within);
-            (self.last_err, self.gap_err, self.gap_min, self.gap_max) = (err, gap_err, gap_min, gap_max);
-            // order_code in lanes: each rank (relative to robot 0's on a closed path, then
-            // rem_euclid(N), the ranks' differences being within +-N) in 3 bits.
-            let closed = self.period.is_some();
-            let mut code = _mm256_setzero_si256();
+            gap_err = v.splat(0.0);
+            (gap_min, gap_max) = (v.splat(Real::INFINITY), v.splat(Real::NEG_INFINITY));
+            for k in 0..count {
+                let g = gaps[k];
+                let e = (g - self.d_opt).abs();
+                gap_err = F64x4::choose(dropped[k], v.splat(0.0), e).max(gap_err);
+                gap_min = F64x4::choose(dropped[k], v.splat(Real::INFINITY), g).min(gap_min);
+                gap_max = F64x4::choose(dropped[k], v.splat(Real::NEG_INFINITY), g).max(gap_max);
+            }
+        }
+        let within = err.lt(self.tol_path).and(gap_err.lt(self.tol_gap));
+        let none = self.candidate.is_nan();
+        self.candidate =
+            F64x4::choose(within, F64x4::choose(none, v.splat(t), self.candidate), v.splat(Real::NAN));
+        (self.last_err, self.gap_err, self.gap_min, self.gap_max) = (err, gap_err, gap_min, gap_max);
+        // The properties, as `SummaryRecorder::record_properties` updates them.
+        // f64::min(acc, g): the accumulator where g is NaN, g where the accumulator is.
+        let acc_nan = self.min_gap.is_nan();
+        self.min_gap = F64x4::choose(acc_nan, gap_min, gap_min.min(self.min_gap));
+        let above_r = gap_min.gt(self.r);
+        self.sep_since = held_since(t, self.sep_since, above_r);
+        self.path_since = held_since(t, self.path_since, err.lt(self.tol_path));
+        let inside = above_r.and(gap_max.lt(self.big_r));
+        self.spacing_since = held_since(t, self.spacing_since, inside);
+        for l in 0..WIDTH {
+            let code = codes[l] as u32;
+            if self.row == 0 || code != self.order_prev[l] {
+                self.order_since[l] = t;
+                self.order_prev[l] = code;
+            }
+        }
+        if self.row == 0 {
             for i in 0..N {
-                let mut r = rank[i];
-                if closed {
-                    r = _mm256_sub_epi64(r, rank[0]);
-                    let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), r);
-                    r = _mm256_add_epi64(r, _mm256_and_si256(neg, _mm256_set1_epi64x(N as i64)));
-                }
-                code = _mm256_or_si256(code, _mm256_sllv_epi64(r, _mm256_set1_epi64x(3 * i as i64)));
+                self.rel_last[i] = w[i] - w_star;
             }
-            let codes = std::mem::transmute::<__m256i, [i64; WIDTH]>(code);
-            // The properties, as `SummaryRecorder::record_properties` updates them.
-            // f64::min(acc, g): the accumulator where g is NaN, g where the accumulator is.
-            let acc_nan = _mm256_cmp_pd::<_CMP_UNORD_Q>(self.min_gap, self.min_gap);
-            self.min_gap = _mm256_blendv_pd(_mm256_min_pd(gap_min, self.min_gap), gap_min, acc_nan);
-            let above_r = _mm256_cmp_pd::<_CMP_GT_OQ>(gap_min, self.r);
-            self.sep_since = held_since(t, self.sep_since, above_r);
-            self.path_since = held_since(t, self.path_since, _mm256_cmp_pd::<_CMP_LT_OQ>(err, self.tol_path));
-            let inside = _mm256_and_pd(above_r, _mm256_cmp_pd::<_CMP_LT_OQ>(gap_max, self.big_r));
-            self.spacing_since = held_since(t, self.spacing_since, inside);
+        } else {
+            let mut dev = v.splat(0.0);
+            for i in 0..N {
+                let rel = w[i] - w_star;
+                let d = law::wrap_opt(rel - self.rel_last[i], self.period);
+                // f64::max(acc, |d|): the accumulator where |d| is NaN.
+                dev = d.abs().max(dev);
+                self.rel_last[i] = rel;
+            }
+            let dev = dev / v.splat(t - self.t_prev);
+            self.rate_since = held_since(t, self.rate_since, dev.lt(self.tol_rate));
+        }
+        self.t_prev = t;
+        if self.row >= self.first_tail {
+            let first = self.row == self.first_tail;
+            self.tail_err = if first { err } else { err.max(self.tail_err) };
             for l in 0..WIDTH {
                 let code = codes[l] as u32;
-                if self.row == 0 || code != self.order_prev[l] {
-                    self.order_since[l] = t;
-                    self.order_prev[l] = code;
-                }
-            }
-            if self.row == 0 {
-                for i in 0..N {
-                    self.rel_last[i] = _mm256_sub_pd(w[i], w_star);
-                }
-            } else {
-                let mut dev = splat(0.0);
-                for i in 0..N {
-                    let rel = _mm256_sub_pd(w[i], w_star);
-                    let d = wrap_lanes(_mm256_sub_pd(rel, self.rel_last[i]), self.period);
-                    // f64::max(acc, |d|): the accumulator where |d| is NaN.
-                    dev = _mm256_max_pd(_mm256_andnot_pd(splat(-0.0), d), dev);
-                    self.rel_last[i] = rel;
-                }
-                let dev = _mm256_div_pd(dev, splat(t - self.t_prev));
-                self.rate_since =
-                    held_since(t, self.rate_since, _mm256_cmp_pd::<_CMP_LT_OQ>(dev, self.tol_rate));
-            }
-            self.t_prev = t;
-            if self.row >= self.first_tail {
-                let first = self.row == self.first_tail;
-                self.tail_err = if first { err } else { _mm256_max_pd(err, self.tail_err) };
-                for l in 0..WIDTH {
-                    let code = codes[l] as u32;
-                    if first {
-                        self.reference[l] = code;
-                    } else {
-                        self.settled[l] &= code == self.reference[l];
-                    }
-                }
-                for i in 0..N {
-                    let rel = _mm256_sub_pd(w[i], w_star);
-                    if first {
-                        self.rel_sum[i] = splat(0.0);
-                    } else {
-                        let d = wrap_lanes(_mm256_sub_pd(rel, self.rel_prev[i]), self.period);
-                        self.rel_sum[i] = _mm256_add_pd(self.rel_sum[i], d);
-                    }
-                    self.rel_prev[i] = rel;
-                }
                 if first {
-                    self.t_tail = t;
+                    self.reference[l] = code;
+                } else {
+                    self.settled[l] &= code == self.reference[l];
                 }
             }
-            self.t_last = t;
-            self.row += 1;
+            for i in 0..N {
+                let rel = w[i] - w_star;
+                if first {
+                    self.rel_sum[i] = v.splat(0.0);
+                } else {
+                    let d = law::wrap_opt(rel - self.rel_prev[i], self.period);
+                    self.rel_sum[i] = self.rel_sum[i] + d;
+                }
+                self.rel_prev[i] = rel;
+            }
+            if first {
+                self.t_tail = t;
+            }
         }
+        self.t_last = t;
+        self.row += 1;
     }
+}
+
+/// The robots' ranks by w in each lane (total order, ties by index: rank_i = #{k < i: w_k <=
+/// w_i} + #{k > i: w_k < w_i}), as masks (`rank[i][j]`: the lanes where robot i has rank j),
+/// and each lane's [`order_code`] (on a closed path relative to robot 0's rank). The one
+/// piece of the lanes in 64-bit integers, which [`F64x4`] has no operations for: the raw
+/// vectors, under the token `w` carries.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn ranks<const N: usize>(w: &[F64x4; N], closed: bool) -> ([[Mask4; N]; N], [i64; WIDTH]) {
+    let v = w[0].token();
+    let mut at = [[v.mask([false; WIDTH]); N]; N];
+    // SAFETY: register-only AVX and AVX2 operations, on a CPU with AVX2 (the token `w`
+    // carries). The `transmute` turns an `__m256i` into `[i64; WIDTH]`: the same 32 bytes,
+    // every bit pattern a valid value of both.
+    let codes = unsafe {
+        // (Plain loops, not `array::from_fn`: its closures are not AVX2 code, so the intrinsics
+        // in them would be calls.)
+        let mut keys = [_mm256_setzero_si256(); N];
+        for i in 0..N {
+            let b = _mm256_castpd_si256(w[i].raw());
+            let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), b);
+            keys[i] = _mm256_xor_si256(b, _mm256_and_si256(neg, _mm256_set1_epi64x(i64::MAX)));
+        }
+        let mut rank = [_mm256_setzero_si256(); N];
+        for i in 0..N {
+            let mut r = _mm256_set1_epi64x(i as i64);
+            for k in 0..N {
+                if k < i {
+                    r = _mm256_add_epi64(r, _mm256_cmpgt_epi64(keys[k], keys[i]));
+                } else if k > i {
+                    r = _mm256_sub_epi64(r, _mm256_cmpgt_epi64(keys[i], keys[k]));
+                }
+            }
+            rank[i] = r;
+        }
+        for i in 0..N {
+            for j in 0..N {
+                at[i][j] = v.mask_of(_mm256_castsi256_pd(_mm256_cmpeq_epi64(rank[i], _mm256_set1_epi64x(j as i64))));
+            }
+        }
+        // order_code in lanes: each rank (relative to robot 0's on a closed path, then
+        // rem_euclid(N), the ranks' differences being within +-N) in 3 bits.
+        let mut code = _mm256_setzero_si256();
+        for i in 0..N {
+            let mut r = rank[i];
+            if closed {
+                r = _mm256_sub_epi64(r, rank[0]);
+                let neg = _mm256_cmpgt_epi64(_mm256_setzero_si256(), r);
+                r = _mm256_add_epi64(r, _mm256_and_si256(neg, _mm256_set1_epi64x(N as i64)));
+            }
+            code = _mm256_or_si256(code, _mm256_sllv_epi64(r, _mm256_set1_epi64x(3 * i as i64)));
+        }
+        std::mem::transmute::<__m256i, [i64; WIDTH]>(code)
+    };
+    (at, codes)
 }
 
 /// What one lane set leaves per rollout: the step a lane went non-finite at, with its state
@@ -456,9 +451,9 @@ type Failure<const D: usize> = Option<(u64, Vec<Vector<D>>, Vec<Real>, Real)>;
 unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
     path: &P,
     p: &Params<D>,
-    x: &mut [[__m256d; D]; N],
-    w: &mut [__m256d; N],
-    w_star: &mut __m256d,
+    x: &mut [[F64x4; D]; N],
+    w: &mut [F64x4; N],
+    w_star: &mut F64x4,
     dt: Real,
     step: u64,
     steps: u64,
@@ -468,20 +463,14 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
     failed: &mut [Failure<D>; WIDTH],
 ) {
     let period = path.period();
-    // SAFETY: the CPU has AVX2 (this function's contract).
-    let v = unsafe { Avx2::assume() };
-    let g = LaneGains { k: v.each(p.k), speed: v.lanes(p.speed), kw_d: v.lanes(p.kwd), c_kw: v.lanes(p.ckw) };
-    let radii = Radii {
-        r: v.lanes(p.r),
-        r_top: v.lanes(p.r_top),
-        big_r: v.lanes(p.big_r),
-        cap: v.lanes(p.alpha_max),
-    };
-    let (zero, dtv) = (g.speed.splat(0.0), g.speed.splat(dt));
-    let (mut xs, mut ws) = (x.map(|x| v.each(x)), w.map(|w| v.lanes(w)));
+    let v = Avx2::here();
+    let g = LaneGains { k: p.k, speed: p.speed, kw_d: p.kwd, c_kw: p.ckw };
+    let radii = Radii { r: p.r, r_top: p.r_top, big_r: p.big_r, cap: p.alpha_max };
+    let (zero, dtv) = (v.splat(0.0), v.splat(dt));
+    let (mut xs, mut ws) = (*x, *w);
     // The bookkeeping of `sim::clock::Clock`, in locals: held in a struct of vectors, it cost
     // this loop a quarter of its time (measured).
-    let (mut step, mut phase, mut w_star_l) = (step, step % every, v.lanes(*w_star));
+    let (mut step, mut phase, mut w_star_l) = (step, step % every, *w_star);
     let next_phase = |p: u64| if p + 1 == every { 0 } else { p + 1 };
     // Goes on while any live lane does (each lane's failure is noted as it happens).
     for _ in 0..steps {
@@ -513,13 +502,13 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
         for base in (0..N).step_by(2) {
             let mut wl = [0.0; LANES];
             for j in 0..2.min(N - base) {
-                wl[j * WIDTH..(j + 1) * WIDTH].copy_from_slice(&to_array(ws[base + j].raw()));
+                wl[j * WIDTH..(j + 1) * WIDTH].copy_from_slice(&ws[base + j].to_array());
             }
             let (fv, dfv) = path.eval_lanes_inline(&wl);
             for j in 0..2.min(N - base) {
                 for d in 0..D {
-                    f[base + j][d] = v.lanes(from_array(std::array::from_fn(|l| fv[j * WIDTH + l][d])));
-                    df[base + j][d] = v.lanes(from_array(std::array::from_fn(|l| dfv[j * WIDTH + l][d])));
+                    f[base + j][d] = v.array(std::array::from_fn(|l| fv[j * WIDTH + l][d]));
+                    df[base + j][d] = v.array(std::array::from_fn(|l| dfv[j * WIDTH + l][d]));
                 }
             }
         }
@@ -528,9 +517,7 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
             std::array::from_fn(|i| law::terms(&g, &xs[i], ws[i], &f[i], &df[i], w_star_l, period, mu[i]));
         if phase == 0 {
             if let Some(s) = sums.as_deref_mut() {
-                let (w, phi) = (ws.map(F64x4::raw), law.map(|t| t.phi.map(F64x4::raw)));
-                // SAFETY: as above, for `Summaries::record`.
-                unsafe { s.record(step as Real * dt, &w, w_star_l.raw(), &phi) };
+                s.record(step as Real * dt, &ws, w_star_l, &law.map(|t| t.phi));
             }
         }
         let mut probe = zero;
@@ -538,7 +525,7 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
             let (x, w, pr) = law::euler_update(&xs[i], ws[i], &law[i].ux, law[i].uw, dtv, period);
             (xs[i], ws[i], probe) = (x, w, probe + pr);
         }
-        let bad = _mm256_movemask_pd(law::non_finite(probe).raw());
+        let bad = law::non_finite(probe).bits();
         if bad == 0 {
             (step, phase, w_star_l) =
                 (step + 1, next_phase(phase), law::target_advanced(w_star_l, g.speed, dtv, period));
@@ -552,9 +539,9 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
                 live[l] = false;
                 failed[l] = Some((
                     step,
-                    (0..N).map(|i| Vector::<D>::from_fn(|d, _| lane(xs[i][d].raw(), l))).collect(),
-                    (0..N).map(|i| lane(ws[i].raw(), l)).collect(),
-                    lane(w_star_l.raw(), l),
+                    (0..N).map(|i| Vector::<D>::from_fn(|d, _| lane(xs[i][d], l))).collect(),
+                    (0..N).map(|i| lane(ws[i], l)).collect(),
+                    lane(w_star_l, l),
                 ));
             }
         }
@@ -562,7 +549,7 @@ unsafe fn run<const N: usize, const D: usize, P: Path<D> + ?Sized>(
             break;
         }
     }
-    (*x, *w, *w_star) = (xs.map(|x| x.map(F64x4::raw)), ws.map(F64x4::raw), w_star_l.raw());
+    (*x, *w, *w_star) = (xs, ws, w_star_l);
 }
 
 /// Whether `sims` (1 to [`WIDTH`] rollouts) can step together in lanes: Euler runs of the same
@@ -597,7 +584,8 @@ pub(crate) fn advance(
     steps: u64,
     every: u64,
 ) -> Option<Vec<CoreResult<()>>> {
-    if !available() || sims.is_empty() || sims.len() > WIDTH {
+    let v = Avx2::detect()?;
+    if sims.is_empty() || sims.len() > WIDTH {
         return None;
     }
     if let Some(r) = &recs {
@@ -619,7 +607,7 @@ pub(crate) fn advance(
                 let AnyPointSim::D2(s) = s else { return None };
                 g.push(s);
             }
-            advance_dim(&mut g, recs, steps, every)
+            advance_dim(v, &mut g, recs, steps, every)
         }
         AnyPointSim::D3(_) => {
             let mut g: Vec<&mut PointSim<3>> = Vec::with_capacity(WIDTH);
@@ -627,12 +615,13 @@ pub(crate) fn advance(
                 let AnyPointSim::D3(s) = s else { return None };
                 g.push(s);
             }
-            advance_dim(&mut g, recs, steps, every)
+            advance_dim(v, &mut g, recs, steps, every)
         }
     }
 }
 
 fn advance_dim<const D: usize>(
+    v: Avx2,
     sims: &mut [&mut PointSim<D>],
     recs: Option<&mut [SummaryRecorder]>,
     steps: u64,
@@ -646,14 +635,15 @@ where
     }
     let n = sims[0].state().w.len();
     Some(match n {
-        1 => advance_n::<1, D>(sims, recs, steps, every),
-        2 => advance_n::<2, D>(sims, recs, steps, every),
-        3 => advance_n::<3, D>(sims, recs, steps, every),
-        _ => advance_n::<4, D>(sims, recs, steps, every),
+        1 => advance_n::<1, D>(v, sims, recs, steps, every),
+        2 => advance_n::<2, D>(v, sims, recs, steps, every),
+        3 => advance_n::<3, D>(v, sims, recs, steps, every),
+        _ => advance_n::<4, D>(v, sims, recs, steps, every),
     })
 }
 
 fn advance_n<const N: usize, const D: usize>(
+    v: Avx2,
     sims: &mut [&mut PointSim<D>],
     recs: Option<&mut [SummaryRecorder]>,
     steps: u64,
@@ -670,7 +660,7 @@ where
         let (_, _, step, dt, _) = sims[0].lane_parts();
         (dt, *step)
     };
-    let gains = |f: &dyn Fn(&PointSim<D>) -> Real| from_array(std::array::from_fn(|l| f(sims[at(l)])));
+    let gains = |f: &dyn Fn(&PointSim<D>) -> Real| v.array(std::array::from_fn(|l| f(sims[at(l)])));
     let params = Params::<D> {
         k: std::array::from_fn(|d| gains(&|s| s.field().gains.k[d])),
         speed: gains(&|s| s.field().gains.speed),
@@ -682,18 +672,18 @@ where
         alpha_max: gains(&|s| s.field().repulsion.alpha_max),
         paper: field.repulsion.kind == RepulsionKind::Paper,
     };
-    let mut x: [[__m256d; D]; N] =
+    let mut x: [[F64x4; D]; N] =
         std::array::from_fn(|i| std::array::from_fn(|d| gains(&|s| s.state().x[i][d])));
-    let mut w: [__m256d; N] = std::array::from_fn(|i| gains(&|s| s.state().w[i]));
+    let mut w: [F64x4; N] = std::array::from_fn(|i| gains(&|s| s.state().w[i]));
     let mut w_star = gains(&|s| s.state().target.w_star);
-    let mut sums = recs.as_deref().map(|r| Summaries::<N>::load(&r.iter().collect::<Vec<_>>()));
+    let mut sums = recs.as_deref().map(|r| Summaries::<N>::load(v, &r.iter().collect::<Vec<_>>()));
     let mut live: [bool; WIDTH] = std::array::from_fn(|l| l < b);
     let mut failed: [Failure<D>; WIDTH] = Default::default();
     struct Visit<'a, const N: usize, const D: usize> {
         params: &'a Params<D>,
-        x: &'a mut [[__m256d; D]; N],
-        w: &'a mut [__m256d; N],
-        w_star: &'a mut __m256d,
+        x: &'a mut [[F64x4; D]; N],
+        w: &'a mut [F64x4; N],
+        w_star: &'a mut F64x4,
         dt: Real,
         step: u64,
         steps: u64,
@@ -705,7 +695,7 @@ where
     impl<const N: usize, const D: usize> PathVisitor<D> for Visit<'_, N, D> {
         type Output = ();
         fn visit<P: Path<D> + ?Sized>(self, path: &P) {
-            // SAFETY: `advance` checked that the CPU has AVX2.
+            // SAFETY: the CPU has AVX2: the token the values carry, from `Avx2::detect`.
             unsafe {
                 run::<N, D, P>(
                     path,
