@@ -40,7 +40,8 @@ pub(crate) fn by_w(wa: Real, wb: Real, a: Idx, b: Idx) -> std::cmp::Ordering {
     (wa + 0.0).total_cmp(&(wb + 0.0)).then(a.cmp(&b))
 }
 
-/// A circular sequence of robots that [`crate::neighbors::fix`] and [`sort`] sort by [`before`] in place.
+/// A circular sequence of robots that [`crate::neighbors::fix`] sorts by [`before`] in place
+/// (and a [`Counting`] sort's destination, within its buckets).
 pub(crate) trait Sortable {
     /// The robot at (physical) position `p` sorts before the one at `q`.
     fn before(&self, p: usize, q: usize) -> bool;
@@ -164,118 +165,165 @@ impl Buckets {
     }
 }
 
-/// The first step of one part's counting sort: counts the robots (`key(p)` the w at position
-/// p of `n`) whose bucket is in `range`, and leaves in `counts` (one per bucket of `range`)
-/// where each such bucket begins in the sorted order; returns the number of robots in the
-/// buckets before `range` (where the part's first bucket begins) and in `range`.
-pub(crate) fn count(
-    range: std::ops::Range<usize>,
+/// A counting sort of `n` robots by w from their storage into another one, in parts: each
+/// part counts the robots of its own buckets, moves them to their places (a range of the
+/// sorted order, the buckets before the part's holding the robots before it) and finishes
+/// its buckets there. The parts' buckets, and so their places, are disjoint: parts may run
+/// at once, on any threads (the sorted storage's team sort), and one part is the serial sort
+/// (the velocity arrays' neighbourhood, an RK4 stage's order): one implementation, the same
+/// order for any number of parts.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Counting {
+    buckets: Buckets,
     n: usize,
-    b: &Buckets,
-    key: impl Fn(usize) -> Real,
-    counts: &mut [u32],
-) -> (usize, usize) {
-    assert_eq!(counts.len(), range.len());
-    counts.fill(0);
-    let mut below = 0usize;
-    for p in 0..n {
-        let k = b.of(key(p));
-        if k < range.start {
-            below += 1;
-        } else if k < range.end {
-            counts[k - range.start] += 1;
-        }
-    }
-    let mut at = below as u32;
-    for c in counts.iter_mut() {
-        (*c, at) = (at, at + *c);
-    }
-    (below, at as usize - below)
+    /// Where the current order begins: robots are read from there, so that they keep their
+    /// order within a bucket (little left for [`finish`] when the order was nearly right).
+    start: usize,
 }
 
-/// The second step: hands each robot of the buckets in `range` to `put(from, to)`, its
-/// position now and in the sorted order, reading the robots in their order from `start` (so
-/// that robots keep their order within a bucket: little left for [`finish`] when the order
-/// was nearly right); `counts` as [`count`] left it, then each bucket's end.
-pub(crate) fn place(
-    range: std::ops::Range<usize>,
+/// Where a part of a [`Counting`] sort puts its robots: positions `0..len` standing for the
+/// part's places of the sorted order, sorted within its buckets afterwards.
+pub(crate) trait Placed: Sortable {
+    /// The robot at position `from` of the storage being sorted goes to position `to` here.
+    fn put(&mut self, from: usize, to: usize);
+}
+
+impl Counting {
+    /// The sort of the `n` robots whose w at position p is `key(p)` (every w finite), their
+    /// current order beginning at `start`: buckets over the span of w, one per robot.
+    pub fn new(n: usize, start: usize, key: impl Fn(usize) -> Real) -> Self {
+        assert!(n <= u32::MAX as usize, "robot indices are 32-bit");
+        let (mut lo, mut hi) = (Real::INFINITY, Real::NEG_INFINITY);
+        for p in 0..n {
+            let w = key(p);
+            lo = lo.min(w);
+            hi = hi.max(w);
+        }
+        Counting { buckets: Buckets::new(lo, hi, n), n, start }
+    }
+
+    /// The counters every part together needs (one per bucket).
+    pub fn counters(&self) -> usize {
+        self.buckets.count
+    }
+
+    /// Part `v` of `parts`'s counters: a range of [`Counting::counters`], disjoint from the
+    /// other parts'.
+    pub fn share(&self, v: usize, parts: usize) -> std::ops::Range<usize> {
+        self.buckets.share(v, parts)
+    }
+
+    /// Part `v` of `parts`: `key(p)` the w at position p of the storage, `counts` the part's
+    /// counters ([`Counting::share`]), `to(below, mine)` where its `mine` robots go, the
+    /// places `below..below + mine` of the sorted order as positions `0..mine`.
+    pub fn part<S: Placed>(
+        &self,
+        v: usize,
+        parts: usize,
+        key: impl Fn(usize) -> Real,
+        counts: &mut [u32],
+        to: impl FnOnce(usize, usize) -> S,
+    ) {
+        let (n, b) = (self.n, &self.buckets);
+        let range = b.share(v, parts);
+        assert_eq!(counts.len(), range.len());
+        // Counts the robots of the part's buckets, then turns each count into where its
+        // bucket begins in the sorted order.
+        counts.fill(0);
+        let mut below = 0usize;
+        for p in 0..n {
+            let k = b.of(key(p));
+            if k < range.start {
+                below += 1;
+            } else if k < range.end {
+                counts[k - range.start] += 1;
+            }
+        }
+        let mut at = below as u32;
+        for c in counts.iter_mut() {
+            (*c, at) = (at, at + *c);
+        }
+        let mut seq = to(below, at as usize - below);
+        // Each robot of the part's buckets to its place, in the order from `start`; `counts`
+        // becomes each bucket's end.
+        for l in 0..n {
+            let p = if l + self.start >= n { l + self.start - n } else { l + self.start };
+            let k = b.of(key(p));
+            if range.contains(&k) {
+                let c = &mut counts[k - range.start];
+                seq.put(p, *c as usize - below);
+                *c += 1;
+            }
+        }
+        // Every bucket of more than one robot sorted.
+        let mut a = below;
+        for &e in counts.iter() {
+            let e = e as usize;
+            if e - a > 1 {
+                finish(&mut seq, a - below, e - below);
+            }
+            a = e;
+        }
+    }
+}
+
+/// The serial counting sort ([`Counting`] in one part) of the `n` robots whose w at position
+/// p is `key(p)` (every w finite, the order beginning at `start`) into `to`; `counts` its
+/// counters, kept between calls.
+pub(crate) fn sort_into<S: Placed>(
     n: usize,
     start: usize,
-    b: &Buckets,
     key: impl Fn(usize) -> Real,
-    counts: &mut [u32],
-    mut put: impl FnMut(usize, usize),
+    counts: &mut Vec<u32>,
+    to: S,
 ) {
-    for l in 0..n {
-        let p = if l + start >= n { l + start - n } else { l + start };
-        let k = b.of(key(p));
-        if range.contains(&k) {
-            let c = &mut counts[k - range.start];
-            put(p, *c as usize);
-            *c += 1;
-        }
+    let sort = Counting::new(n, start, &key);
+    counts.resize(sort.counters(), 0);
+    sort.part(0, 1, key, counts, |_, _| to);
+}
+
+/// Robots moved by a [`Counting`] sort from one [`Keyed`]-like storage (`w`, `id`, and
+/// `with(p)`: what moves with the robot at position p) into another (`to`).
+pub(crate) struct Moved<'a, T, F> {
+    /// The w at each position of the storage being sorted.
+    pub w: &'a [Real],
+    /// The robot at each position.
+    pub id: &'a [Idx],
+    /// What moves with the robot at a position.
+    pub with: F,
+    /// Where they go.
+    pub to: Keyed<'a, T>,
+}
+
+impl<T, F> Sortable for Moved<'_, T, F> {
+    #[inline(always)]
+    fn before(&self, p: usize, q: usize) -> bool {
+        self.to.before(p, q)
+    }
+    #[inline(always)]
+    fn swap(&mut self, p: usize, q: usize) {
+        self.to.swap(p, q);
+    }
+    #[inline(always)]
+    fn key(&self, p: usize) -> Real {
+        self.to.key(p)
+    }
+    #[inline(always)]
+    fn id(&self, p: usize) -> Idx {
+        self.to.id(p)
     }
 }
 
-/// The last step: `each(a, e)` for every bucket of more than one robot, positions `a..e`
-/// (`counts` the ends [`place`] left, `below` the first bucket's start).
-pub(crate) fn buckets_of(below: usize, counts: &[u32], mut each: impl FnMut(usize, usize)) {
-    let mut a = below;
-    for &e in counts {
-        let e = e as usize;
-        if e - a > 1 {
-            each(a, e);
-        }
-        a = e;
+impl<T, F: Fn(usize) -> T> Placed for Moved<'_, T, F> {
+    #[inline(always)]
+    fn put(&mut self, from: usize, to: usize) {
+        (self.to.w[to], self.to.id[to], self.to.with[to]) = (self.w[from], self.id[from], (self.with)(from));
     }
-}
-
-/// The scratch of an in-place [`sort`] kept between calls (two 32-bit words per robot).
-#[derive(Debug, Clone, Default)]
-pub(crate) struct Scratch {
-    /// Bucket starts, then ends.
-    counts: Vec<u32>,
-    /// The destination of the robot at each position, then spent.
-    dst: Vec<u32>,
-}
-
-/// Sorts the `n` robots of `seq` by [`crate::neighbors::before`] in place; afterwards
-/// position 0 holds the smallest (the seam at 0 on a closed path). Every w must be finite;
-/// `start` is where the current order begins.
-pub(crate) fn sort<S: Sortable>(seq: &mut S, n: usize, start: usize, scratch: &mut Scratch) {
-    if n < 2 {
-        return;
-    }
-    assert!(n <= u32::MAX as usize, "robot indices are 32-bit");
-    let (mut lo, mut hi) = (Real::INFINITY, Real::NEG_INFINITY);
-    for p in 0..n {
-        let w = seq.key(p);
-        lo = lo.min(w);
-        hi = hi.max(w);
-    }
-    let b = Buckets::new(lo, hi, n);
-    let Scratch { counts, dst } = scratch;
-    counts.resize(b.count, 0);
-    dst.resize(n, 0);
-    let (below, _) = count(0..b.count, n, &b, |p| seq.key(p), counts);
-    place(0..b.count, n, start, &b, |p| seq.key(p), counts, |p, d| dst[p] = d as u32);
-    // Follows each cycle of the permutation: every swap puts the robot at p where it goes.
-    for p in 0..n {
-        loop {
-            let q = dst[p] as usize;
-            if q == p {
-                break;
-            }
-            seq.swap(p, q);
-            dst.swap(p, q);
-        }
-    }
-    buckets_of(below, counts, |a, e| finish(seq, a, e));
 }
 
 /// Sorts positions `a..e` of `seq`: by insertion when few, else by a comparison sort of the
 /// positions then applied by swaps.
-pub(crate) fn finish<S: Sortable>(seq: &mut S, a: usize, e: usize) {
+fn finish<S: Sortable>(seq: &mut S, a: usize, e: usize) {
     if e - a <= INSERTION_MAX {
         for j in a + 1..e {
             let mut k = j;
@@ -326,7 +374,7 @@ mod tests {
     #[test]
     fn sorts_every_kind_of_platoon_like_a_comparison_sort() {
         let mut seed = 11u64;
-        let mut scratch = Scratch::default();
+        let mut counts = Vec::new();
         // Miri runs some 10^4 times slower: the small sizes there.
         let sizes: &[usize] =
             if cfg!(miri) { &[0, 1, 2, 3, 7, 64] } else { &[0, 1, 2, 3, 7, 64, 1000, 4099] };
@@ -357,16 +405,35 @@ mod tests {
                 for p in (1..n).rev() {
                     id.swap(p, (lcg(&mut seed) * (p + 1) as f64) as usize);
                 }
-                let mut sw: Vec<Real> = id.iter().map(|&i| w[i as usize]).collect();
+                let sw: Vec<Real> = id.iter().map(|&i| w[i as usize]).collect();
                 // What moves with each robot: its index again, as another type.
-                let mut with: Vec<u64> = id.iter().map(|&i| u64::from(i)).collect();
-                let mut seq = Keyed { w: &mut sw, id: &mut id, with: &mut with };
+                let with: Vec<u64> = id.iter().map(|&i| u64::from(i)).collect();
                 let start = if n > 0 { (lcg(&mut seed) * n as f64) as usize } else { 0 };
-                sort(&mut seq, n, start, &mut scratch);
-                assert_eq!(id, expect, "n {n} case {case}");
-                for (p, &i) in id.iter().enumerate() {
-                    assert_eq!(sw[p].to_bits(), w[i as usize].to_bits());
-                    assert_eq!(with[p], u64::from(i));
+                // Serially, and in 2, 3 and 7 parts (run one after another here; the team runs
+                // them at once): the same order.
+                for parts in [1, 2, 3, 7] {
+                    let (mut tw, mut tid, mut twith) = (vec![0.0; n], vec![0; n], vec![0u64; n]);
+                    let key = |p: usize| sw[p];
+                    if parts == 1 {
+                        let to = Keyed { w: &mut tw, id: &mut tid, with: &mut twith };
+                        sort_into(n, start, key, &mut counts, Moved { w: &sw, id: &id, with: |p: usize| with[p], to });
+                    } else {
+                        let sort = Counting::new(n, start, key);
+                        counts.resize(sort.counters(), 0);
+                        for v in 0..parts {
+                            let share = sort.share(v, parts);
+                            sort.part(v, parts, key, &mut counts[share], |below, mine| {
+                                let r = below..below + mine;
+                                let to = Keyed { w: &mut tw[r.clone()], id: &mut tid[r.clone()], with: &mut twith[r] };
+                                Moved { w: &sw, id: &id, with: |p: usize| with[p], to }
+                            });
+                        }
+                    }
+                    assert_eq!(tid, expect, "n {n} case {case} parts {parts}");
+                    for (p, &i) in tid.iter().enumerate() {
+                        assert_eq!(tw[p].to_bits(), w[i as usize].to_bits());
+                        assert_eq!(twith[p], u64::from(i));
+                    }
                 }
             }
         }

@@ -2,6 +2,8 @@
 
 use crate::bucket;
 pub(crate) use crate::bucket::{before, by_w, Idx, Sortable};
+#[cfg(target_arch = "x86_64")]
+use crate::lane::{Avx2, F64x4, Lane, WIDTH};
 use crate::law::wrapped_diff;
 use crate::math::Real;
 use crate::repulsion::{Repulsion, RepulsionKind};
@@ -84,8 +86,8 @@ pub struct Neighborhood {
     /// Sorted platoons: every sum by logical position (0 at `start`), computed in `prepare`
     /// (see [`Neighborhood::fill_sums`]).
     by_position: Vec<Real>,
-    /// The counting sort's scratch.
-    scratch: bucket::Scratch,
+    /// The counting sort's counters and second order.
+    scratch: Scratch,
 }
 
 impl Neighborhood {
@@ -171,7 +173,7 @@ impl Neighborhood {
         rep: &Repulsion,
     ) {
         #[cfg(target_arch = "x86_64")]
-        if crate::simd::available() {
+        if crate::cpu::available() {
             // SAFETY: the CPU has AVX2 (checked just above).
             return unsafe { self.sums_at_avx2(l0, out, ws, first, w, period, rep) };
         }
@@ -212,7 +214,6 @@ impl Neighborhood {
         period: Option<Real>,
         rep: &Repulsion,
     ) {
-        use crate::simd::{to_array, WIDTH};
         let mut j = 0;
         while j < out.len() {
             let l = l0 + j;
@@ -223,7 +224,7 @@ impl Neighborhood {
                 continue;
             }
             let (sum, walk) = sums_lanes(ws, l - first, 0, ws.len(), rep);
-            let sums = to_array(sum);
+            let sums = sum.to_array();
             for lane in 0..WIDTH {
                 out[j + lane] = if walk & (1 << lane) != 0 {
                     self.walk_position(l + lane, w, period, rep)
@@ -351,68 +352,59 @@ fn walk_with(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[inline]
-pub(crate) fn sums_lanes(
-    ws: &[Real],
-    at: usize,
-    lo: usize,
-    hi: usize,
-    rep: &Repulsion,
-) -> (std::arch::x86_64::__m256d, i32) {
-    use crate::simd::{alpha_lanes, splat, WIDTH};
-    use std::arch::x86_64::*;
+pub(crate) fn sums_lanes(ws: &[Real], at: usize, lo: usize, hi: usize, rep: &Repulsion) -> (F64x4, i32) {
     assert!(lo <= at && at + WIDTH <= hi && hi <= ws.len());
-    let (big_r, zero, sign) = (splat(rep.big_r), splat(0.0), splat(-0.0));
+    let v = Avx2::here();
+    let (big_r, zero) = (v.splat(rep.big_r), v.splat(0.0));
     let paper = rep.kind == RepulsionKind::Paper;
-    let (r, near) = (splat(rep.r), splat(if paper { rep.alpha_max } else { 1.0 }));
-    // SAFETY: entries at..at + WIDTH lie within ws (at + WIDTH <= hi <= ws.len(), asserted).
-    let wi = unsafe { _mm256_loadu_pd(ws.as_ptr().add(at)) };
+    let (r, near) = (v.splat(rep.r), v.splat(if paper { rep.alpha_max } else { 1.0 }));
+    let (plus, minus) = (v.splat(1.0), v.splat(-1.0));
+    let four = |from: usize| v.load(ws[from..from + WIDTH].try_into().expect("four entries"));
+    let wi = four(at);
     let mut sum = zero;
-    let mut odd = _mm256_setzero_pd();
+    let mut odd = v.mask([false; WIDTH]);
     for side in 0..2 {
         // The walk goes on while `!(d > R)` (NaN goes on, as there).
-        let mut on = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+        let mut on = v.mask([true; WIDTH]);
         let mut k = 1;
         loop {
             let inside = if side == 0 { at >= lo + k } else { at + WIDTH + k <= hi };
             if !inside {
                 // Past the stretch: the lanes still walking are left to the walk.
-                odd = _mm256_or_pd(odd, on);
+                odd = odd.or(on);
                 break;
             }
-            let from = if side == 0 { at - k } else { at + k };
-            // SAFETY: entries from..from + WIDTH lie within lo..hi, so within ws: behind,
-            // from = at - k >= lo; ahead, from + WIDTH = at + WIDTH + k <= hi (`inside`).
-            let wk = unsafe { _mm256_loadu_pd(ws.as_ptr().add(from)) };
+            // Entries from..from + WIDTH lie within lo..hi: behind, from = at - k >= lo;
+            // ahead, from + WIDTH = at + WIDTH + k <= hi (`inside`).
+            let wk = four(if side == 0 { at - k } else { at + k });
             // (w_i - w_k) + 0 behind, (w_k - w_i) + 0 ahead: the walk's `+ off` only turns a
             // -0 into +0, and a zero difference is a tie, left to the walk.
-            let gap = if side == 0 { _mm256_sub_pd(wi, wk) } else { _mm256_sub_pd(wk, wi) };
-            on = _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_NGT_UQ>(gap, big_r));
-            if _mm256_movemask_pd(on) == 0 {
+            let gap = if side == 0 { wi - wk } else { wk - wi };
+            on = on.and(gap.not_gt(big_r));
+            if on.bits() == 0 {
                 // Every lane's walk stopped here: nothing more to add on this side.
                 break;
             }
             // Behind, d = gap; ahead, d = -gap (`term(k, -ahead)`).
-            let d = if side == 0 { gap } else { _mm256_xor_pd(gap, sign) };
-            odd = _mm256_or_pd(odd, _mm256_and_pd(on, _mm256_cmp_pd::<_CMP_EQ_OQ>(d, zero)));
-            let s = _mm256_andnot_pd(sign, d);
+            let d = if side == 0 { gap } else { -gap };
+            odd = odd.or(on.and(d.eq(zero)));
+            let s = d.abs();
             // Within r alpha is its maximum (in a crowd, most neighbours): no division then.
-            let saturated = _mm256_cmp_pd::<_CMP_LE_OQ>(s, r);
-            let a = if _mm256_movemask_pd(_mm256_andnot_pd(saturated, on)) == 0 {
+            let saturated = s.le(r);
+            let a = if on.and_not(saturated).bits() == 0 {
                 near
             } else if paper {
-                // SAFETY: the CPU has AVX2 (this function's target feature).
-                unsafe { alpha_lanes::<true>(rep, s) }
+                crate::law::alpha(true, &rep.radii(s), s)
             } else {
-                // SAFETY: as above.
-                unsafe { alpha_lanes::<false>(rep, s) }
+                crate::law::alpha(false, &rep.radii(s), s)
             };
-            let dir = _mm256_blendv_pd(splat(-1.0), splat(1.0), _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero));
+            let dir = F64x4::choose(d.gt(zero), plus, minus);
             // A lane whose walk stopped adds +0, which changes no sum (a sum is never -0).
-            sum = _mm256_add_pd(sum, _mm256_and_pd(_mm256_mul_pd(a, dir), on));
+            sum = sum + (a * dir).keep(on);
             k += 1;
         }
     }
-    (sum, _mm256_movemask_pd(odd))
+    (sum, odd.bits())
 }
 
 /// Writes mu_i for every robot into `mu` through a [`Neighborhood`] (serial convenience).
@@ -493,7 +485,7 @@ impl Sortable for Order<'_> {
 /// Sorts `order` (and its `rank` table) into the order of `w`, circular from the returned
 /// start on a closed path: the previous order repaired when few robots changed places
 /// (one scan of adjacent pairs, parallel with `parallel`, plus work proportional to the robots
-/// out of place), else counted into buckets ([`bucket::sort`]), or sorted from scratch when
+/// out of place), else counted into buckets ([`bucket::sort_into`]), or sorted from scratch when
 /// there is no previous order.
 fn sort(
     w: &[Real],
@@ -502,7 +494,7 @@ fn sort(
     start: usize,
     circular: bool,
     parallel: bool,
-    scratch: &mut bucket::Scratch,
+    scratch: &mut Scratch,
 ) -> usize {
     let n = w.len();
     if order.len() != n || rank.len() != n || start >= n.max(1) {
@@ -522,9 +514,59 @@ fn sort(
     if bucket::strategy() == bucket::Strategy::Repair {
         full_sort(w, order, rank, parallel);
     } else {
-        bucket::sort(&mut seq, n, start, scratch);
+        // Into the second order, then swapped with the first (the rank table rebuilt).
+        let mut into = std::mem::take(&mut scratch.order);
+        into.resize(n, 0);
+        let key = |p: usize| w[order[p] as usize];
+        bucket::sort_into(n, start, key, &mut scratch.counts, OrderInto { w, from: order, to: &mut into });
+        scratch.order = std::mem::replace(order, into);
+        for (p, &i) in order.iter().enumerate() {
+            rank[i as usize] = p as Idx;
+        }
     }
     0
+}
+
+/// The counting sort's counters and the second order it sorts into, kept between calls (two
+/// 32-bit words per robot).
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    counts: Vec<u32>,
+    order: Vec<Idx>,
+}
+
+/// The robots' order (`from`, an index array) counting-sorted into a second one (`to`).
+struct OrderInto<'a> {
+    w: &'a [Real],
+    from: &'a [Idx],
+    to: &'a mut [Idx],
+}
+
+impl Sortable for OrderInto<'_> {
+    #[inline(always)]
+    fn before(&self, p: usize, q: usize) -> bool {
+        let (a, b) = (self.to[p], self.to[q]);
+        before(self.w[a as usize], self.w[b as usize], a, b)
+    }
+    #[inline(always)]
+    fn swap(&mut self, p: usize, q: usize) {
+        self.to.swap(p, q);
+    }
+    #[inline(always)]
+    fn key(&self, p: usize) -> Real {
+        self.w[self.to[p] as usize]
+    }
+    #[inline(always)]
+    fn id(&self, p: usize) -> Idx {
+        self.to[p]
+    }
+}
+
+impl bucket::Placed for OrderInto<'_> {
+    #[inline(always)]
+    fn put(&mut self, from: usize, to: usize) {
+        self.to[to] = self.from[from];
+    }
 }
 
 /// The positions of `seq` (of `n` robots) whose robot sorts before its predecessor's

@@ -55,6 +55,27 @@ struct Spare<const D: usize> {
     x: Vec<Vector<D>>,
     id: Vec<Idx>,
     counts: Vec<u32>,
+    /// Orders repaired in a row since the last counting sort.
+    repairs: u32,
+}
+
+/// Orders repaired in a row after which the counting sort's spare storage is freed: a
+/// platoon past its transient, whose order the repair keeps, does not hold the 24 bytes per
+/// robot (2-D) it no longer uses; a later counting sort allocates them again.
+const SPARE_KEEP: u32 = 64;
+
+impl<const D: usize> Spare<D> {
+    /// After an order the repair kept: frees the arrays once [`SPARE_KEEP`] such orders have
+    /// followed the last counting sort.
+    fn repaired(&mut self) {
+        if self.counts.capacity() == 0 {
+            return;
+        }
+        self.repairs += 1;
+        if self.repairs >= SPARE_KEEP {
+            *self = Spare::default();
+        }
+    }
 }
 
 /// The three arrays that move together when robots change places: w, the robots and their x.
@@ -110,6 +131,7 @@ impl<const D: usize> SortedPlatoon<D> {
         if bucket::repairs(bad.len(), n) {
             if let Some(start) = fix(&mut self.storage(), n, start, circular, bad) {
                 self.start = start;
+                self.spare.repaired();
                 return true;
             }
         }
@@ -135,14 +157,13 @@ impl<const D: usize> SortedPlatoon<D> {
     /// buckets over the span of w.
     fn sort_job(&mut self) -> SortJob<D> {
         let n = self.w.len();
-        assert!(n <= u32::MAX as usize, "robot indices are 32-bit");
-        let (lo, hi) =
-            self.w.iter().fold((Real::INFINITY, Real::NEG_INFINITY), |(lo, hi), &w| (lo.min(w), hi.max(w)));
-        let buckets = bucket::Buckets::new(lo, hi, n);
+        let w = &self.w;
+        let sort = bucket::Counting::new(n, self.start, |p| w[p]);
         let spare = &mut self.spare;
+        spare.repairs = 0;
         spare.x.resize(n, Vector::<D>::zeros());
         spare.id.resize(n, 0);
-        spare.counts.resize(buckets.count, 0);
+        spare.counts.resize(sort.counters(), 0);
         self.next.resize(n, 0.0);
         SortJob {
             x: Shared::new(self.x.as_mut_ptr()),
@@ -153,8 +174,7 @@ impl<const D: usize> SortedPlatoon<D> {
             to_id: Shared::new(spare.id.as_mut_ptr()),
             counts: Shared::new(spare.counts.as_mut_ptr()),
             n,
-            start: self.start,
-            buckets,
+            sort,
         }
     }
 
@@ -467,8 +487,7 @@ struct SortJob<const D: usize> {
     to_id: Shared<Idx>,
     counts: Shared<u32>,
     n: usize,
-    start: usize,
-    buckets: bucket::Buckets,
+    sort: bucket::Counting,
 }
 
 impl<const D: usize> SortJob<D> {
@@ -480,37 +499,26 @@ impl<const D: usize> SortJob<D> {
     /// The arrays are as [`SortedPlatoon::sort_job`] made them, no part runs twice, and
     /// nothing else accesses the arrays until every part is done.
     unsafe fn part(&self, v: usize, parts: usize) {
-        let (n, b) = (self.n, &self.buckets);
-        let range = b.share(v, parts);
+        let n = self.n;
+        let range = self.sort.share(v, parts);
         // SAFETY: the storage is only read while the parts run; `counts` has a bucket per
         // robot and each part its own range of them.
         let (w, id, x) = unsafe { (self.w.slice(n), self.id.slice(n), self.x.slice(n)) };
         // SAFETY: buckets `range` are this part's alone (parts have disjoint ranges).
         let counts = unsafe { self.counts.slice_mut(range.start, range.len()) };
-        let (below, mine) = bucket::count(range.clone(), n, b, |p| w[p], counts);
-        // SAFETY: the part's robots go to positions below..below + mine of the spare arrays
-        // (the buckets before the part's hold `below` robots): its own range of them.
-        let (to_x, to_w, to_id) = unsafe {
-            (
-                self.to_x.slice_mut(below, mine),
-                self.to_w.slice_mut(below, mine),
-                self.to_id.slice_mut(below, mine),
-            )
-        };
-        bucket::place(
-            range,
-            n,
-            self.start,
-            b,
-            |p| w[p],
-            counts,
-            |p, d| {
-                let d = d - below;
-                (to_x[d], to_w[d], to_id[d]) = (x[p], w[p], id[p]);
-            },
-        );
-        let mut seq = Keyed { w: to_w, id: to_id, with: to_x };
-        bucket::buckets_of(below, counts, |a, e| bucket::finish(&mut seq, a - below, e - below));
+        self.sort.part(v, parts, |p| w[p], counts, |below, mine| {
+            // SAFETY: the part's robots go to positions below..below + mine of the spare
+            // arrays (the buckets before the part's hold `below` robots): its own range of them.
+            let (to_x, to_w, to_id) = unsafe {
+                (
+                    self.to_x.slice_mut(below, mine),
+                    self.to_w.slice_mut(below, mine),
+                    self.to_id.slice_mut(below, mine),
+                )
+            };
+            let to = Keyed { w: to_w, id: to_id, with: to_x };
+            bucket::Moved { w, id, with: |p: usize| x[p], to }
+        });
     }
 }
 
@@ -687,7 +695,7 @@ unsafe fn step_chunk<const D: usize, P: Path<D> + ?Sized, const RECORD: bool>(
 ) -> bool {
     let From { field, path, w, id, start, w_star, dt } = *from;
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::available() {
+    if crate::cpu::available() {
         // SAFETY: the CPU has AVX2 (checked just above); `out` as the caller guarantees.
         return unsafe { step_chunk_avx2::<D, P, RECORD>(from, first, xs, wn, out) };
     }
@@ -733,11 +741,12 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: boo
     out: Scatter<D>,
 ) -> bool {
     let From { field, path, w, id, start, w_star, dt } = *from;
+    use crate::lane::{Avx2, Lane, WIDTH};
+    use crate::law;
     use crate::neighbors::sums_lanes;
-    use crate::simd::{self, from_array, to_array, WIDTH};
-    use std::arch::x86_64::*;
+    let v = Avx2::here();
     let (n, period, g) = (w.len(), path.period(), field.gains);
-    let mut bad = _mm256_setzero_pd();
+    let mut bad = v.mask([false; WIDTH]);
     for b in (0..wn.len()).step_by(LANES) {
         let (f, df) = path.eval_lanes_inline(&lanes_of(w, first + b));
         for h in (0..LANES).step_by(WIDTH) {
@@ -754,8 +763,8 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: boo
                 if walks == 0 {
                     sum
                 } else {
-                    let sums = to_array(sum);
-                    from_array(std::array::from_fn(|l| {
+                    let sums = sum.to_array();
+                    v.array(std::array::from_fn(|l| {
                         if walks & (1 << l) != 0 {
                             walk_at(w, id, start, p0 + l, field)
                         } else {
@@ -764,7 +773,7 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: boo
                     }))
                 }
             } else {
-                from_array(std::array::from_fn(|l| {
+                v.array(std::array::from_fn(|l| {
                     if l < m {
                         walk_at(w, id, start, p0 + l, field)
                     } else {
@@ -772,13 +781,12 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: boo
                     }
                 }))
             };
-            let wv = simd::padded(&w[p0..p0 + m]);
-            let xv = simd::coordinates(&xs[j0..j0 + m]);
-            let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));
-            // SAFETY: the CPU has AVX2 (this function's target feature).
-            let law = unsafe { simd::terms(&g, &xv, wv, &fv, &dfv, w_star, period, mu) };
+            let wv = v.padded(&w[p0..p0 + m]);
+            let xv = v.coordinates(&xs[j0..j0 + m]);
+            let (fv, dfv) = (v.coordinates(&f[h..h + m]), v.coordinates(&df[h..h + m]));
+            let law = law::terms(&g.lanes(wv), &xv, wv, &fv, &dfv, wv.splat(w_star), period, mu);
             if RECORD {
-                let (rep, phi) = (to_array(law.repulsion), law.phi.map(to_array));
+                let (rep, phi) = (law.repulsion.to_array(), law.phi.map(|c| c.to_array()));
                 for l in 0..m {
                     let (p, j) = (p0 + l, j0 + l);
                     let phi = Vector::<D>::from_fn(|d, _| phi[d][l]);
@@ -786,18 +794,17 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: boo
                     unsafe { out.put(id[p] as usize, xs[j], w[p], rep[l], phi) };
                 }
             }
-            // SAFETY: the CPU has AVX2 (this function's target feature).
-            let (xv, wv, not_finite) = unsafe { simd::euler_update(&xv, wv, &law.ux, law.uw, dt, period) };
-            let valid = simd::mask(std::array::from_fn(|l| l < m));
-            bad = _mm256_or_pd(bad, _mm256_and_pd(not_finite, valid));
-            let (wa, xa) = (to_array(wv), xv.map(to_array));
+            let (xv, wv, probe) = law::euler_update(&xv, wv, &law.ux, law.uw, wv.splat(dt), period);
+            let valid = v.mask(std::array::from_fn(|l| l < m));
+            bad = bad.or(law::non_finite(probe).and(valid));
+            let (wa, xa) = (wv.to_array(), xv.map(|c| c.to_array()));
             for l in 0..m {
                 wn[j0 + l] = wa[l];
                 xs[j0 + l] = Vector::<D>::from_fn(|d, _| xa[d][l]);
             }
         }
     }
-    _mm256_movemask_pd(bad) == 0
+    bad.bits() == 0
 }
 
 #[cfg(test)]

@@ -15,7 +15,7 @@
 //! thread count (tested).
 
 use super::{walk_at, Lead, Scatter, SortJob, SortedPlatoon};
-use crate::bucket::{self, Keyed};
+use crate::bucket::{self, Keyed, Moved};
 use crate::field::{Field, PAR_CHUNK};
 use crate::integrate::wrap_opt;
 use crate::math::{lanes_of, Real, Vector, LANES};
@@ -59,7 +59,8 @@ pub(crate) struct Stages<const D: usize> {
     sw: Vec<Real>,
     sid: Vec<Idx>,
     home: Vec<Idx>,
-    scratch: bucket::Scratch,
+    /// The counting sort's counters.
+    counts: Vec<u32>,
 }
 
 impl<const D: usize> Stages<D> {
@@ -230,7 +231,9 @@ impl<const D: usize> Stages<D> {
             Some(start) => start,
             None => {
                 if strategy != bucket::Strategy::Repair && seq.w.iter().all(|w| w.is_finite()) {
-                    bucket::sort(&mut seq, n, start, &mut self.scratch);
+                    // From the stage's storage itself (robots at their base positions).
+                    let with = |p: usize| p as Idx;
+                    bucket::sort_into(n, start, |p| w[p], &mut self.counts, Moved { w, id, with, to: seq });
                 } else {
                     let (w, id) = (&*seq.w, &*seq.id);
                     let from = sorted_by_w(n, |p| (w[p], id[p]), parallel);
@@ -304,7 +307,7 @@ fn sums_by_position<const D: usize>(
     field: &Field<D>,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::available() {
+    if crate::cpu::available() {
         // SAFETY: the CPU has AVX2 (checked just above).
         return unsafe { sums_by_position_avx2(w, id, start, p0, out, field) };
     }
@@ -327,8 +330,8 @@ fn sums_by_position_avx2<const D: usize>(
     out: &mut [Real],
     field: &Field<D>,
 ) {
+    use crate::lane::WIDTH;
     use crate::neighbors::sums_lanes;
-    use crate::simd::{to_array, WIDTH};
     let n = w.len();
     let mut j = 0;
     while j < out.len() {
@@ -340,7 +343,7 @@ fn sums_by_position_avx2<const D: usize>(
             continue;
         }
         let (sum, walks) = sums_lanes(w, p, stretch.0, stretch.1, &field.repulsion);
-        let sums = to_array(sum);
+        let sums = sum.to_array();
         for l in 0..WIDTH {
             out[j + l] = if walks & (1 << l) != 0 { walk_at(w, id, start, p + l, field) } else { sums[l] };
         }
@@ -454,7 +457,7 @@ unsafe fn chunk_law<const D: usize, P: Path<D> + ?Sized, const S: usize, const R
     out: Scatter<D>,
 ) -> bool {
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::available() {
+    if crate::cpu::available() {
         // SAFETY: the CPU has AVX2 (checked just above); the arrays as the caller guarantees.
         return unsafe { chunk_law_avx2::<D, P, S, RECORD>(field, path, pass, first, len, out) };
     }
@@ -522,8 +525,10 @@ unsafe fn chunk_law_avx2<const D: usize, P: Path<D> + ?Sized, const S: usize, co
     len: usize,
     out: Scatter<D>,
 ) -> bool {
+    use crate::lane::{Avx2, Lane, WIDTH};
+    use crate::law;
     use crate::neighbors::sums_lanes;
-    use crate::simd::{self, from_array, to_array, WIDTH};
+    let v = Avx2::here();
     let n = pass.n;
     // SAFETY: as in `chunk_law`.
     let (w, id, w0, mut own) =
@@ -546,8 +551,8 @@ unsafe fn chunk_law_avx2<const D: usize, P: Path<D> + ?Sized, const S: usize, co
                         if walks == 0 {
                             sum
                         } else {
-                            let sums = to_array(sum);
-                            from_array(std::array::from_fn(|l| {
+                            let sums = sum.to_array();
+                            v.array(std::array::from_fn(|l| {
                                 if walks & (1 << l) != 0 {
                                     walk_at(w, id, start, p0 + l, field)
                                 } else {
@@ -556,7 +561,7 @@ unsafe fn chunk_law_avx2<const D: usize, P: Path<D> + ?Sized, const S: usize, co
                             }))
                         }
                     } else {
-                        from_array(std::array::from_fn(|l| {
+                        v.array(std::array::from_fn(|l| {
                             if l < m {
                                 walk_at(w, id, start, p0 + l, field)
                             } else {
@@ -566,20 +571,19 @@ unsafe fn chunk_law_avx2<const D: usize, P: Path<D> + ?Sized, const S: usize, co
                     }
                 }
                 // SAFETY: given sums are only read during a pass, n of them.
-                Sums::Given(mu) => simd::padded(unsafe { &mu.slice(n)[p0..p0 + m] }),
+                Sums::Given(mu) => v.padded(unsafe { &mu.slice(n)[p0..p0 + m] }),
             };
-            let wv = simd::padded(&w[p0..p0 + m]);
+            let wv = v.padded(&w[p0..p0 + m]);
             let xv = if S == 1 {
-                simd::coordinates(&own.x0[j0..j0 + m])
+                v.coordinates(&own.x0[j0..j0 + m])
             } else {
-                simd::coordinates(&own.xs[j0..j0 + m])
+                v.coordinates(&own.xs[j0..j0 + m])
             };
-            let (fv, dfv) = (simd::coordinates(&f[h..h + m]), simd::coordinates(&df[h..h + m]));
-            // SAFETY: the CPU has AVX2 (this function's target feature).
-            let law = unsafe { simd::terms(&g, &xv, wv, &fv, &dfv, pass.w_star, period, mu) };
-            let (ux, uw) = (law.ux.map(to_array), to_array(law.uw));
+            let (fv, dfv) = (v.coordinates(&f[h..h + m]), v.coordinates(&df[h..h + m]));
+            let law = law::terms(&g.lanes(wv), &xv, wv, &fv, &dfv, wv.splat(pass.w_star), period, mu);
+            let (ux, uw) = (law.ux.map(|c| c.to_array()), law.uw.to_array());
             let (rep, phi) = if RECORD {
-                (to_array(law.repulsion), law.phi.map(to_array))
+                (law.repulsion.to_array(), law.phi.map(|c| c.to_array()))
             } else {
                 ([0.0; 4], [[0.0; 4]; D])
             };
