@@ -416,7 +416,13 @@ mod tests {
                     let key = |p: usize| sw[p];
                     if parts == 1 {
                         let to = Keyed { w: &mut tw, id: &mut tid, with: &mut twith };
-                        sort_into(n, start, key, &mut counts, Moved { w: &sw, id: &id, with: |p: usize| with[p], to });
+                        sort_into(
+                            n,
+                            start,
+                            key,
+                            &mut counts,
+                            Moved { w: &sw, id: &id, with: |p: usize| with[p], to },
+                        );
                     } else {
                         let sort = Counting::new(n, start, key);
                         counts.resize(sort.counters(), 0);
@@ -424,7 +430,11 @@ mod tests {
                             let share = sort.share(v, parts);
                             sort.part(v, parts, key, &mut counts[share], |below, mine| {
                                 let r = below..below + mine;
-                                let to = Keyed { w: &mut tw[r.clone()], id: &mut tid[r.clone()], with: &mut twith[r] };
+                                let to = Keyed {
+                                    w: &mut tw[r.clone()],
+                                    id: &mut tid[r.clone()],
+                                    with: &mut twith[r],
+                                };
                                 Moved { w: &sw, id: &id, with: |p: usize| with[p], to }
                             });
                         }

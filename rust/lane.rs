@@ -146,6 +146,18 @@ mod avx2 {
             F64x4(unsafe { _mm256_loadu_pd(v.as_ptr()) }, self)
         }
 
+        /// The four values `v[at..at + 4]`, unchecked (`vmovupd`): for the inner loops whose
+        /// bounds are proven once before them (`neighbors::sums_lanes`), where a check per
+        /// load cost some 5% of a random start's step.
+        /// # Safety
+        /// `at + 4 <= v.len()`.
+        #[inline(always)]
+        pub(crate) unsafe fn load_unchecked(self, v: &[Real], at: usize) -> F64x4 {
+            debug_assert!(at + WIDTH <= v.len());
+            // SAFETY: entries at..at + 4 lie within `v` (the caller's word), on a CPU with AVX2.
+            F64x4(unsafe { _mm256_loadu_pd(v.as_ptr().add(at)) }, self)
+        }
+
         /// Up to [`WIDTH`] values in lanes (missing lanes 0).
         #[inline(always)]
         pub(crate) fn padded(self, v: &[Real]) -> F64x4 {
@@ -156,7 +168,9 @@ mod avx2 {
         /// lanes 0).
         #[inline(always)]
         pub(crate) fn coordinates<const D: usize>(self, v: &[Vector<D>]) -> [F64x4; D] {
-            std::array::from_fn(|d| self.array(std::array::from_fn(|l| if l < v.len() { v[l][d] } else { 0.0 })))
+            std::array::from_fn(|d| {
+                self.array(std::array::from_fn(|l| if l < v.len() { v[l][d] } else { 0.0 }))
+            })
         }
 
         /// A lane mask from a vector of all-ones and all-zeros lanes (an integer comparison's

@@ -359,8 +359,7 @@ pub(crate) fn sums_lanes(ws: &[Real], at: usize, lo: usize, hi: usize, rep: &Rep
     let paper = rep.kind == RepulsionKind::Paper;
     let (r, near) = (v.splat(rep.r), v.splat(if paper { rep.alpha_max } else { 1.0 }));
     let (plus, minus) = (v.splat(1.0), v.splat(-1.0));
-    let four = |from: usize| v.load(ws[from..from + WIDTH].try_into().expect("four entries"));
-    let wi = four(at);
+    let wi = v.load(ws[at..at + WIDTH].try_into().expect("four entries"));
     let mut sum = zero;
     let mut odd = v.mask([false; WIDTH]);
     for side in 0..2 {
@@ -374,9 +373,10 @@ pub(crate) fn sums_lanes(ws: &[Real], at: usize, lo: usize, hi: usize, rep: &Rep
                 odd = odd.or(on);
                 break;
             }
-            // Entries from..from + WIDTH lie within lo..hi: behind, from = at - k >= lo;
-            // ahead, from + WIDTH = at + WIDTH + k <= hi (`inside`).
-            let wk = four(if side == 0 { at - k } else { at + k });
+            let from = if side == 0 { at - k } else { at + k };
+            // SAFETY: entries from..from + WIDTH lie within lo..hi, so within ws: behind,
+            // from = at - k >= lo; ahead, from + WIDTH = at + WIDTH + k <= hi (`inside`).
+            let wk = unsafe { v.load_unchecked(ws, from) };
             // (w_i - w_k) + 0 behind, (w_k - w_i) + 0 ahead: the walk's `+ off` only turns a
             // -0 into +0, and a zero difference is a tie, left to the walk.
             let gap = if side == 0 { wi - wk } else { wk - wi };

@@ -417,7 +417,8 @@ fn ranks<const N: usize>(w: &[F64x4; N], closed: bool) -> ([[Mask4; N]; N], [i64
         }
         for i in 0..N {
             for j in 0..N {
-                at[i][j] = v.mask_of(_mm256_castsi256_pd(_mm256_cmpeq_epi64(rank[i], _mm256_set1_epi64x(j as i64))));
+                at[i][j] =
+                    v.mask_of(_mm256_castsi256_pd(_mm256_cmpeq_epi64(rank[i], _mm256_set1_epi64x(j as i64))));
             }
         }
         // order_code in lanes: each rank (relative to robot 0's on a closed path, then

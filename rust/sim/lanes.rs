@@ -118,7 +118,9 @@ pub(crate) unsafe fn run<const D: usize, P: Path<D> + ?Sized, R: Recorder>(
 ) -> Done {
     // `run_with` is AVX2 code, as this function is: a safe call.
     match field.repulsion.kind {
-        RepulsionKind::Bounded => run_with::<D, false, P, R>(field, path, state, dt, step, steps, every, frames),
+        RepulsionKind::Bounded => {
+            run_with::<D, false, P, R>(field, path, state, dt, step, steps, every, frames)
+        }
         RepulsionKind::Paper => run_with::<D, true, P, R>(field, path, state, dt, step, steps, every, frames),
     }
 }
@@ -314,8 +316,12 @@ pub(crate) unsafe fn run_groups<const D: usize, P: Path<D> + ?Sized, R: Recorder
 ) -> Done {
     // `groups_with` is AVX2 code, as this function is: a safe call.
     match field.repulsion.kind {
-        RepulsionKind::Bounded => groups_with::<D, false, P, R>(field, path, state, dt, step, steps, every, frames),
-        RepulsionKind::Paper => groups_with::<D, true, P, R>(field, path, state, dt, step, steps, every, frames),
+        RepulsionKind::Bounded => {
+            groups_with::<D, false, P, R>(field, path, state, dt, step, steps, every, frames)
+        }
+        RepulsionKind::Paper => {
+            groups_with::<D, true, P, R>(field, path, state, dt, step, steps, every, frames)
+        }
     }
 }
 
@@ -369,7 +375,8 @@ fn groups_with<const D: usize, const PAPER: bool, P: Path<D> + ?Sized, R: Record
             for (k, h) in (h..groups.min(h + 2)).enumerate() {
                 let lanes = k * WIDTH..(k + 1) * WIDTH;
                 let (f, df) = (v.coordinates(&f[lanes.clone()]), v.coordinates(&df[lanes]));
-                let law = law::terms(&g.lanes(w[h]), &x[h], w[h], &f, &df, v.splat(clock.w_star), period, mu[h]);
+                let law =
+                    law::terms(&g.lanes(w[h]), &x[h], w[h], &f, &df, v.splat(clock.w_star), period, mu[h]);
                 (ux[h], uw[h]) = (law.ux, law.uw);
                 if clock.records() {
                     let (wa, ra) = (w[h].to_array(), law.repulsion.to_array());

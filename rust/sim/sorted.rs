@@ -506,19 +506,25 @@ impl<const D: usize> SortJob<D> {
         let (w, id, x) = unsafe { (self.w.slice(n), self.id.slice(n), self.x.slice(n)) };
         // SAFETY: buckets `range` are this part's alone (parts have disjoint ranges).
         let counts = unsafe { self.counts.slice_mut(range.start, range.len()) };
-        self.sort.part(v, parts, |p| w[p], counts, |below, mine| {
-            // SAFETY: the part's robots go to positions below..below + mine of the spare
-            // arrays (the buckets before the part's hold `below` robots): its own range of them.
-            let (to_x, to_w, to_id) = unsafe {
-                (
-                    self.to_x.slice_mut(below, mine),
-                    self.to_w.slice_mut(below, mine),
-                    self.to_id.slice_mut(below, mine),
-                )
-            };
-            let to = Keyed { w: to_w, id: to_id, with: to_x };
-            bucket::Moved { w, id, with: |p: usize| x[p], to }
-        });
+        self.sort.part(
+            v,
+            parts,
+            |p| w[p],
+            counts,
+            |below, mine| {
+                // SAFETY: the part's robots go to positions below..below + mine of the spare
+                // arrays (the buckets before the part's hold `below` robots): its own range of them.
+                let (to_x, to_w, to_id) = unsafe {
+                    (
+                        self.to_x.slice_mut(below, mine),
+                        self.to_w.slice_mut(below, mine),
+                        self.to_id.slice_mut(below, mine),
+                    )
+                };
+                let to = Keyed { w: to_w, id: to_id, with: to_x };
+                bucket::Moved { w, id, with: |p: usize| x[p], to }
+            },
+        );
     }
 }
 
@@ -758,29 +764,30 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: boo
             // The sorted stretch of storage the four are in (the order runs from `start` to
             // the end, then from 0 to `start`): their vectorised sums read within it.
             let stretch = if p0 >= start { (start, n) } else { (0, start) };
-            let mu = if m == WIDTH && p0 + WIDTH <= stretch.1 {
-                let (sum, walks) = sums_lanes(w, p0, stretch.0, stretch.1, &field.repulsion);
-                if walks == 0 {
-                    sum
+            let mu =
+                if m == WIDTH && p0 + WIDTH <= stretch.1 {
+                    let (sum, walks) = sums_lanes(w, p0, stretch.0, stretch.1, &field.repulsion);
+                    if walks == 0 {
+                        sum
+                    } else {
+                        let sums = sum.to_array();
+                        v.array(std::array::from_fn(|l| {
+                            if walks & (1 << l) != 0 {
+                                walk_at(w, id, start, p0 + l, field)
+                            } else {
+                                sums[l]
+                            }
+                        }))
+                    }
                 } else {
-                    let sums = sum.to_array();
                     v.array(std::array::from_fn(|l| {
-                        if walks & (1 << l) != 0 {
+                        if l < m {
                             walk_at(w, id, start, p0 + l, field)
                         } else {
-                            sums[l]
+                            0.0
                         }
                     }))
-                }
-            } else {
-                v.array(std::array::from_fn(|l| {
-                    if l < m {
-                        walk_at(w, id, start, p0 + l, field)
-                    } else {
-                        0.0
-                    }
-                }))
-            };
+                };
             let wv = v.padded(&w[p0..p0 + m]);
             let xv = v.coordinates(&xs[j0..j0 + m]);
             let (fv, dfv) = (v.coordinates(&f[h..h + m]), v.coordinates(&df[h..h + m]));

@@ -574,11 +574,8 @@ unsafe fn chunk_law_avx2<const D: usize, P: Path<D> + ?Sized, const S: usize, co
                 Sums::Given(mu) => v.padded(unsafe { &mu.slice(n)[p0..p0 + m] }),
             };
             let wv = v.padded(&w[p0..p0 + m]);
-            let xv = if S == 1 {
-                v.coordinates(&own.x0[j0..j0 + m])
-            } else {
-                v.coordinates(&own.xs[j0..j0 + m])
-            };
+            let xv =
+                if S == 1 { v.coordinates(&own.x0[j0..j0 + m]) } else { v.coordinates(&own.xs[j0..j0 + m]) };
             let (fv, dfv) = (v.coordinates(&f[h..h + m]), v.coordinates(&df[h..h + m]));
             let law = law::terms(&g.lanes(wv), &xv, wv, &fv, &dfv, wv.splat(pass.w_star), period, mu);
             let (ux, uw) = (law.ux.map(|c| c.to_array()), law.uw.to_array());
