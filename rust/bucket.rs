@@ -224,7 +224,8 @@ impl Counting {
         counts: &mut [u32],
         to: impl FnOnce(usize, usize) -> S,
     ) {
-        let (n, b) = (self.n, &self.buckets);
+        // Copies in registers (the stores below cannot alias them).
+        let (n, start, b) = (self.n, self.start, self.buckets);
         let range = b.share(v, parts);
         assert_eq!(counts.len(), range.len());
         // Counts the robots of the part's buckets, then turns each count into where its
@@ -247,7 +248,7 @@ impl Counting {
         // Each robot of the part's buckets to its place, in the order from `start`; `counts`
         // becomes each bucket's end.
         for l in 0..n {
-            let p = if l + self.start >= n { l + self.start - n } else { l + self.start };
+            let p = if l + start >= n { l + start - n } else { l + start };
             let k = b.of(key(p));
             if range.contains(&k) {
                 let c = &mut counts[k - range.start];
