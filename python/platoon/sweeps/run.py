@@ -362,11 +362,18 @@ class _Dask(_Runner):
         except TimeoutError:  # nothing finished yet (Dask raises where concurrent.futures not)
             return
         for f in done:
-            if f.status == "finished":
-                yield f, f.result()
-            else:
-                yield f, f.exception()
+            # Not ``f.exception()`` after a look at ``f.status``: a finished chunk's result
+            # lives on its worker, and when that worker dies the future goes back to pending
+            # (Dask computes it again), so the status seen and the exception read can
+            # disagree: ``exception()`` then waits and returns None for a chunk that did not
+            # fail. ``result()`` waits for the recomputation too, and raises the chunk's own
+            # error where it had one.
+            try:
+                got: ChunkResult | BaseException = f.result()
+            except Exception as e:  # the chunk's error, KilledWorker, a cancel (re-raised above)
+                got = e
                 f.release()
+            yield f, got
 
     def cancel(self, pending: set[Any]) -> None:
         if pending:
