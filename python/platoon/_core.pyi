@@ -104,12 +104,22 @@ class Simulation:
         out: dict[str, NDArray[np.float64]],
         row: int,
         snapshot: bool = False,
+        defer_start: bool = False,
     ) -> int:
         """`advance` recording into `out` (float64 arrays t, x, w, w_star, repulsion,
         path_error, C-ordered, with room for the rows) from row `row` on; returns the number
-        of rows written."""
-    def snapshot_into(self, out: dict[str, NDArray[np.float64]], row: int) -> int:
-        """`snapshot` into row `row` of `out` (as for `advance_into`); returns 1."""
+        of rows written. With `defer_start`, a large platoon's row at step 0 may be left
+        without its x and w (`start_deferred`), for `write_start_into` to write."""
+    def snapshot_into(
+        self, out: dict[str, NDArray[np.float64]], row: int, last: bool = False
+    ) -> int:
+        """`snapshot` into row `row` of `out` (as for `advance_into`); returns 1. With
+        `last`, the state goes into the row and the simulation cannot be used after."""
+    @property
+    def start_deferred(self) -> bool:
+        """Whether a row at step 0 was recorded without its x and w."""
+    def write_start_into(self, out: dict[str, NDArray[np.float64]], row: int) -> None:
+        """Writes the start's x and w (w wrapped into the period) into row `row` of `out`."""
 
 @final
 class EstimatedSimulation:

@@ -528,14 +528,20 @@ class _MemorySink(_Sink):
     def advance(self, sim: Any, steps: int, every: int) -> None:
         if self.estimated:
             return super().advance(sim, steps, every)
-        self.rows += sim.advance_into(steps, every, self.arrays, self.rows)
+        # The first row's x and w are the start, which the scenario holds: a large platoon's
+        # are written at the end (``trajectory``), not held beside the run all along.
+        self.rows += sim.advance_into(steps, every, self.arrays, self.rows, defer_start=True)
 
     def snapshot(self, sim: Any) -> None:
+        """The last row: the simulation's state goes into it (no copy beside the row), and
+        the simulation is not used after."""
         if self.estimated:
             return super().snapshot(sim)
-        self.rows += sim.snapshot_into(self.arrays, self.rows)
+        self.rows += sim.snapshot_into(self.arrays, self.rows, last=True)
 
     def trajectory(self, scenario: Scenario, sim: Any, *, complete: bool) -> Trajectory:
+        if not self.estimated and sim.start_deferred:
+            sim.write_start_into(self.arrays, 0)
         k, arrays = self.rows, self.arrays
         if k < len(arrays["t"]):  # an interrupted run: the rows written
             arrays = {name: a[:k] for name, a in arrays.items()}

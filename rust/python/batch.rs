@@ -36,7 +36,7 @@ impl PyBatch {
     ) -> PyResult<Self> {
         let periods: Vec<Option<f64>> = sims.iter().map(|s| s.period()).collect();
         let specs = summary_specs(summary, &periods)?;
-        let sims = sims.iter().map(|s| s.settled()).collect();
+        let sims = sims.iter().map(|s| s.settled()).collect::<PyResult<_>>()?;
         Ok(PyBatch { batch: Batch::new(sims, specs, threads)? })
     }
 

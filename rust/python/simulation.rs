@@ -25,6 +25,10 @@ pub struct PySimulation {
     /// The initial x and w when they came as arrays nobody can write (a scenario's): kept
     /// by reference, not copied (a copy is 24 bytes a robot in 2-D, for the life of the run).
     initial: Option<Initial>,
+    /// Robots in the platoon (the core simulation holds none once spent).
+    n: usize,
+    /// Whether the last snapshot took the state ([`PySimulation::snapshot_into`] with `last`).
+    spent: bool,
 }
 
 /// A simulation's initial x and w, by reference.
@@ -165,10 +169,11 @@ fn into<'a>(
 impl PySimulation {
     /// A copy of the core simulation with its state taken back from the sorted storage
     /// (this one's `advance` calls leave it there: `AnyPointSim::advance_held`).
-    pub(crate) fn settled(&self) -> AnyPointSim {
+    pub(crate) fn settled(&self) -> PyResult<AnyPointSim> {
+        self.live()?;
         let mut sim = self.sim.clone();
         sim.settle();
-        sim
+        Ok(sim)
     }
 
     /// The validated spec it was built from.
@@ -183,7 +188,19 @@ impl PySimulation {
 
     /// Robots in the platoon.
     pub(crate) fn robot_count(&self) -> usize {
-        self.sim.robots()
+        self.n
+    }
+
+    /// An error once the last snapshot has taken the state.
+    fn live(&self) -> PyResult<()> {
+        if self.spent {
+            return Err(CoreError::invalid(
+                "simulation",
+                "its last snapshot (snapshot_into with last=True) took its state: build a new one",
+            )
+            .into());
+        }
+        Ok(())
     }
 
     /// The path's period (closed paths).
@@ -264,13 +281,14 @@ impl PySimulation {
         if initial.is_some() {
             (spec.x0, spec.w0) = (Vec::new(), Vec::new());
         }
-        Ok(PySimulation { sim, spec, initial })
+        let n = sim.robots();
+        Ok(PySimulation { sim, spec, initial, n, spent: false })
     }
 
     /// Robots in the platoon.
     #[getter]
     fn robots(&self) -> usize {
-        self.sim.robots()
+        self.n
     }
 
     /// Dimension of the path's space.
@@ -318,6 +336,7 @@ impl PySimulation {
         record_every: u64,
         snapshot: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
+        self.live()?;
         if record_every == 0 {
             return Err(CoreError::invalid("record_every", "must be >= 1").into());
         }
@@ -339,8 +358,12 @@ impl PySimulation {
 
     /// [`PySimulation::advance`] recording into `out` (a dict of float64 arrays `t`, `x`, `w`,
     /// `w_star`, `repulsion`, `path_error`, with room for the rows) from row `row` on: no copy
-    /// of the rows. Returns the number of rows written.
-    #[pyo3(signature = (steps, record_every, out, row, snapshot = false))]
+    /// of the rows. Returns the number of rows written. With `defer_start`, a large
+    /// platoon's row at step 0 may be left without its x and w (`start_deferred` says whether
+    /// it was), for `write_start_into` to write once the run is over: a long run then does
+    /// not hold the start's state twice (the caller's and the first row's).
+    #[pyo3(signature = (steps, record_every, out, row, snapshot = false, defer_start = false))]
+    #[allow(clippy::too_many_arguments)]
     fn advance_into(
         &mut self,
         py: Python<'_>,
@@ -349,18 +372,21 @@ impl PySimulation {
         out: Bound<'_, PyDict>,
         row: usize,
         snapshot: bool,
+        defer_start: bool,
     ) -> PyResult<usize> {
+        self.live()?;
         if record_every == 0 {
             return Err(CoreError::invalid("record_every", "must be >= 1").into());
         }
         let start = self.sim.steps_done();
         let rows = ((start + steps).div_ceil(record_every) - start.div_ceil(record_every)) as usize
             + snapshot as usize;
-        let (n, d) = (self.sim.robots(), self.sim.dim());
+        let (n, d) = (self.n, self.sim.dim());
         let mut guards = out_arrays(&out, n, d, row, rows)?;
         let mut rec = into(&mut guards, n, d, row)?;
         let sim = &mut self.sim;
-        py.detach(|| {
+        sim.defer_start(defer_start);
+        let result = py.detach(|| {
             guarded(|| {
                 sim.advance_held(steps, record_every, &mut rec)?;
                 if snapshot {
@@ -368,27 +394,71 @@ impl PySimulation {
                 }
                 Ok::<_, CoreError>(())
             })
-        })?;
+        });
+        sim.defer_start(false);
+        result?;
         Ok(rec.row - row)
     }
 
     /// [`PySimulation::snapshot`] into row `row` of `out` (as for `advance_into`); returns 1.
-    fn snapshot_into(&mut self, py: Python<'_>, out: Bound<'_, PyDict>, row: usize) -> PyResult<usize> {
-        let (n, d) = (self.sim.robots(), self.sim.dim());
+    /// With `last`, the simulation's state goes into the row (a large platoon's row is then
+    /// never beside a copy of its state) and the simulation cannot be used after.
+    #[pyo3(signature = (out, row, last = false))]
+    fn snapshot_into(
+        &mut self,
+        py: Python<'_>,
+        out: Bound<'_, PyDict>,
+        row: usize,
+        last: bool,
+    ) -> PyResult<usize> {
+        self.live()?;
+        let (n, d) = (self.n, self.sim.dim());
         let mut guards = out_arrays(&out, n, d, row, 1)?;
         let mut rec = into(&mut guards, n, d, row)?;
         let sim = &mut self.sim;
         py.detach(|| {
             guarded(|| {
-                sim.snapshot(&mut rec);
+                if last {
+                    sim.snapshot_last(&mut rec);
+                } else {
+                    sim.snapshot(&mut rec);
+                }
                 Ok::<_, CoreError>(())
             })
         })?;
+        self.spent = last;
         Ok(1)
+    }
+
+    /// Whether a row at step 0 was recorded without its x and w (`advance_into`'s
+    /// `defer_start`): `write_start_into` writes them.
+    #[getter]
+    fn start_deferred(&self) -> bool {
+        self.sim.start_deferred()
+    }
+
+    /// Writes the start's x and w (as the simulation started from them: w wrapped into the
+    /// period) into row `row` of `out` (as for `advance_into`): the row a deferred start
+    /// left without them.
+    fn write_start_into(&self, py: Python<'_>, out: Bound<'_, PyDict>, row: usize) -> PyResult<()> {
+        let (n, d) = (self.n, self.sim.dim());
+        let mut guards = out_arrays(&out, n, d, row, 1)?;
+        let rec = into(&mut guards, n, d, row)?;
+        let [_, x, w, _, _, _] = rec.out;
+        let (x, w) = (&mut x[row * n * d..(row + 1) * n * d], &mut w[row * n..(row + 1) * n]);
+        match &self.initial {
+            Some((x0, w0)) => {
+                let (x0, w0) = (x0.bind(py).readonly(), w0.bind(py).readonly());
+                self.sim.start_row(x0.as_slice()?, w0.as_slice()?, x, w);
+            }
+            None => self.sim.start_row(&self.spec.x0, &self.spec.w0, x, w),
+        }
+        Ok(())
     }
 
     /// The current state as one recorded row.
     fn snapshot<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        self.live()?;
         let mut frames = self.sim.frames(1);
         let sim = &mut self.sim;
         guarded(|| {

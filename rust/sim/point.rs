@@ -91,6 +91,10 @@ pub struct PointSim<const D: usize> {
     hold: bool,
     /// Whether the sorted storage's order is newer than the velocity arrays' neighbourhood.
     hood_stale: bool,
+    /// Whether a row at step 0 that the sorted storage records leaves its x and w unwritten
+    /// ([`PointSim::defer_start`]), and whether one did.
+    defer_start: bool,
+    start_deferred: bool,
     parallel: bool,
     /// Whether this `advance` call may step on a team of its pool's threads.
     team: bool,
@@ -196,6 +200,8 @@ where
             released: false,
             hold: false,
             hood_stale: false,
+            defer_start: false,
+            start_deferred: false,
             parallel: n >= PARALLEL_MIN_ROBOTS && spec.threads != Some(1),
             team: false,
             pool: Pool::new(spec.threads)?,
@@ -380,6 +386,31 @@ where
         let result = self.advance(steps, record_every, frames);
         self.hold = false;
         result
+    }
+
+    /// Whether a row recorded at step 0 into a recorder's slots by the sorted storage (a
+    /// large platoon's first row) leaves its x and w unwritten: the start, which the caller
+    /// holds and writes afterwards ([`PointSim::start_row`]), so that a long run does not
+    /// hold the first row's state beside the storage. Whether it happened:
+    /// [`PointSim::start_deferred`].
+    pub fn defer_start(&mut self, defer: bool) {
+        self.defer_start = defer;
+    }
+
+    /// Whether a row at step 0 was recorded without its x and w ([`PointSim::defer_start`]).
+    pub fn start_deferred(&self) -> bool {
+        self.start_deferred
+    }
+
+    /// The start's row of x and w from the start given to [`PointSimSpec`] (`x0`, `w0`),
+    /// into `x` and `w`: the values the simulation starts from (w wrapped into the period),
+    /// bit for bit.
+    pub fn start_row(&self, x0: &[Real], w0: &[Real], x: &mut [Real], w: &mut [Real]) {
+        x.copy_from_slice(x0);
+        let period = self.field.period();
+        for (to, &from) in w.iter_mut().zip(w0) {
+            *to = period.map_or(from, |p| wrap(from, p));
+        }
     }
 
     /// The largest distance of a robot from the path, and that robot: `|x - f(w)|`.
@@ -583,6 +614,7 @@ where
         let mut clock = Clock::of(&self.state.target, self.step, every, dt);
         let (state, vel, vel_valid) = (&mut self.state, &mut self.vel, &mut self.vel_valid);
         let (mut left, mut then, mut failed) = (steps, Then::Nothing, false);
+        let (defer, mut deferred) = (self.defer_start, false);
         // The sorted storage's passes call this between steps (`None` before the first): it
         // finishes the step that ended (its row, the clock), says whether to go on, and where
         // the next step's row goes. The clock is `drive`'s, ticked here since the team owns
@@ -618,7 +650,14 @@ where
                 None
             } else if let Some(slots) = frames.slots(n, D) {
                 then = Then::Commit(t, w_star);
-                Some(Scatter::new(Sink::Flat(slots), n))
+                let out = Scatter::new(Sink::Flat(slots), n);
+                if defer && clock.step == 0 {
+                    // The start's x and w, which the caller writes from the start it gave.
+                    deferred = true;
+                    Some(out.terms_only())
+                } else {
+                    Some(out)
+                }
             } else {
                 // The state stepped from and its terms, in robot order (`state` holds them
                 // until `unsort`, in arrays allocated again if a held call released them),
@@ -649,6 +688,7 @@ where
         }
         self.state.target = clock.target();
         self.step = clock.step;
+        self.start_deferred |= deferred;
         if failed {
             self.unsort();
             return Err(self.non_finite());
@@ -905,6 +945,48 @@ impl<const D: usize> PointSim<D>
 where
     Builtin: Dispatch<D>,
 {
+    /// [`PointSim::snapshot`] for the last time: the state, where it is held in the sorted
+    /// storage, is handed over to the row ([`SortedPlatoon::record_last`]), so that the row
+    /// never stands beside a copy of the state. The same row as [`PointSim::snapshot`]'s;
+    /// the simulation holds no state after (0 robots): the caller drops it.
+    pub fn snapshot_last<R: Recorder>(&mut self, frames: &mut R) {
+        if self.sorted_in {
+            if let Some(slots) = frames.slots(self.sorted.len(), D) {
+                struct Visit<'a, const D: usize> {
+                    sorted: &'a mut SortedPlatoon<D>,
+                    field: &'a Field<D>,
+                    w_star: Real,
+                    dt: Real,
+                    out: Scatter<D>,
+                    parallel: bool,
+                }
+                impl<const D: usize> PathVisitor<D> for Visit<'_, D> {
+                    type Output = ();
+                    fn visit<P: Path<D> + ?Sized>(self, path: &P) {
+                        let Visit { sorted, field, w_star, dt, out, parallel } = self;
+                        // SAFETY: the slots have room for every robot's row, written by
+                        // this call alone (the recorder's word).
+                        unsafe { sorted.record_last(field, path, w_star, dt, parallel, out) };
+                    }
+                }
+                (self.state.x, self.state.w) = (Vec::new(), Vec::new());
+                let out = Scatter::new(Sink::Flat(slots), self.sorted.len());
+                let path = self.field.path.clone();
+                let (w_star, dt) = (self.state.target.w_star, self.dt);
+                let (sorted, field, pool) = (&mut self.sorted, &self.field, &self.pool);
+                pool.run(self.parallel, |parallel| {
+                    Builtin::dispatch(&*path, Visit { sorted, field, w_star, dt, out, parallel })
+                });
+                // SAFETY: the pass wrote every value of the row into the slots.
+                unsafe { frames.commit(self.step as Real * self.dt, w_star) };
+                self.sorted = SortedPlatoon::default();
+                (self.sorted_in, self.released, self.hood_stale) = (false, false, false);
+                return;
+            }
+        }
+        self.snapshot(frames);
+    }
+
     /// [`PointSim::snapshot`]'s row from the sorted storage into `slots`, which have room
     /// for a row of every robot: the storage then freed but for its order, the state taken
     /// back from the row.
@@ -1085,6 +1167,38 @@ impl AnyPointSim {
         match self {
             AnyPointSim::D2(s) => s.snapshot(frames),
             AnyPointSim::D3(s) => s.snapshot(frames),
+        }
+    }
+
+    /// See [`PointSim::snapshot_last`].
+    pub fn snapshot_last<R: Recorder>(&mut self, frames: &mut R) {
+        match self {
+            AnyPointSim::D2(s) => s.snapshot_last(frames),
+            AnyPointSim::D3(s) => s.snapshot_last(frames),
+        }
+    }
+
+    /// See [`PointSim::defer_start`].
+    pub fn defer_start(&mut self, defer: bool) {
+        match self {
+            AnyPointSim::D2(s) => s.defer_start(defer),
+            AnyPointSim::D3(s) => s.defer_start(defer),
+        }
+    }
+
+    /// See [`PointSim::start_deferred`].
+    pub fn start_deferred(&self) -> bool {
+        match self {
+            AnyPointSim::D2(s) => s.start_deferred(),
+            AnyPointSim::D3(s) => s.start_deferred(),
+        }
+    }
+
+    /// See [`PointSim::start_row`].
+    pub fn start_row(&self, x0: &[Real], w0: &[Real], x: &mut [Real], w: &mut [Real]) {
+        match self {
+            AnyPointSim::D2(s) => s.start_row(x0, w0, x, w),
+            AnyPointSim::D3(s) => s.start_row(x0, w0, x, w),
         }
     }
 

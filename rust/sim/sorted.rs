@@ -306,6 +306,46 @@ impl<const D: usize> SortedPlatoon<D> {
         }
     }
 
+    /// [`Self::record`]'s row, the storage handed over to it: the row's terms are written
+    /// first, at the robots' positions in storage; then x and w are moved from the storage
+    /// into the row, the storage freed a block at a time from its end as they go; then the
+    /// row is put in robot order in place ([`to_robot_order`]). The row never stands beside
+    /// a whole copy of the state: the most held at once is the storage and the row's terms.
+    /// The same bits as [`Self::record`]'s row; the storage is empty after (order included).
+    ///
+    /// # Safety
+    /// `out`'s arrays hold a row of every robot, which nothing else accesses meanwhile.
+    pub unsafe fn record_last<P: Path<D> + ?Sized>(
+        &mut self,
+        field: &Field<D>,
+        path: &P,
+        w_star: Real,
+        dt: Real,
+        parallel: bool,
+        out: Scatter<D>,
+    ) {
+        let n = self.len();
+        self.release_transient();
+        let terms = out.by_position().terms_only();
+        // SAFETY: the arrays hold every robot's row, this pass's alone (the caller's word).
+        unsafe { self.record(field, path, w_star, dt, parallel, terms) };
+        // SAFETY: the arrays hold n * D positions and path errors and n of each other value
+        // (the caller's word): four arrays that do not overlap, this call's alone.
+        let (x, w, repulsion, phi) = unsafe {
+            (
+                out.x.slice_mut(0, n * D),
+                out.w.slice_mut(0, n),
+                out.repulsion.slice_mut(0, n),
+                out.phi.slice_mut(0, n * D),
+            )
+        };
+        move_out(&mut self.x, x, |to, from| to.copy_from_slice(from.as_slice()));
+        move_out(&mut self.w, w, |to, &from| to[0] = from);
+        let mut id = std::mem::take(&mut self.id);
+        self.start = 0;
+        to_robot_order::<D>(&mut id, x, w, repulsion, phi);
+    }
+
     /// Steps one at a time (on several threads with `parallel`, a fork-join each), with
     /// `between` as for [`Self::steps_team`].
     ///
@@ -706,6 +746,12 @@ pub(crate) struct Scatter<const D: usize> {
     w: Shared<Real>,
     repulsion: Shared<Real>,
     phi: Shared<Real>,
+    /// Whether x and w are written (not for a row whose state is written afterwards:
+    /// [`Scatter::terms_only`]).
+    state: bool,
+    /// Rows at the robots' positions in storage instead of their indices
+    /// ([`Scatter::by_position`]).
+    by_position: bool,
 }
 
 impl<const D: usize> Scatter<D> {
@@ -727,28 +773,54 @@ impl<const D: usize> Scatter<D> {
             w: Shared::new(w),
             repulsion: Shared::new(repulsion),
             phi: Shared::new(phi),
+            state: true,
+            by_position: false,
         }
     }
 
     /// No arrays (steps that record nothing never write).
-    const NONE: Self =
-        Scatter { x: Shared::NONE, w: Shared::NONE, repulsion: Shared::NONE, phi: Shared::NONE };
+    const NONE: Self = Scatter {
+        x: Shared::NONE,
+        w: Shared::NONE,
+        repulsion: Shared::NONE,
+        phi: Shared::NONE,
+        state: false,
+        by_position: false,
+    };
 
-    /// Writes robot `i`'s row.
+    /// The same arrays, of which only the terms (repulsion and path error) are written: the
+    /// row's x and w are left as they are, for the caller to write.
+    pub(crate) fn terms_only(self) -> Self {
+        Scatter { state: false, ..self }
+    }
+
+    /// The same arrays, written at the robots' positions in the sorted storage instead of at
+    /// their indices (sequentially, by a pass in storage order).
+    fn by_position(self) -> Self {
+        Scatter { by_position: true, ..self }
+    }
+
+    /// Writes the row of robot `i`, at position `p` in storage.
     ///
     /// # Safety
-    /// `i` is within the arrays, and no other thread writes robot `i` meanwhile.
+    /// `i` (or `p`, [`Scatter::by_position`]) is within the arrays, and no other thread
+    /// writes that entry meanwhile.
     #[inline(always)]
-    unsafe fn put(self, i: usize, x: Vector<D>, w: Real, repulsion: Real, phi: Vector<D>) {
-        // SAFETY: robot i's entries (i * D + d of x and phi, i of w and repulsion) are within
-        // the arrays of every robot and this thread's alone (the caller's word).
+    unsafe fn put(self, p: usize, i: usize, x: Vector<D>, w: Real, repulsion: Real, phi: Vector<D>) {
+        let i = if self.by_position { p } else { i };
+        // SAFETY: entry i (i * D + d of x and phi, i of w and repulsion) is within the
+        // arrays of every robot and this thread's alone (the caller's word).
         unsafe {
             for d in 0..D {
-                self.x.write(i * D + d, x[d]);
                 self.phi.write(i * D + d, phi[d]);
             }
-            self.w.write(i, w);
             self.repulsion.write(i, repulsion);
+            if self.state {
+                for d in 0..D {
+                    self.x.write(i * D + d, x[d]);
+                }
+                self.w.write(i, w);
+            }
         }
     }
 }
@@ -783,14 +855,82 @@ unsafe fn step_chunk<const D: usize, P: Path<D> + ?Sized, const RECORD: bool>(
             let mu = walk_at(w, id, start, p, field);
             let (ux, uw, rep, phi) = field.terms(xs[j], w[p], f[j], df[j], w_star, period, mu);
             if RECORD {
-                // SAFETY: robot id[p]'s row is this chunk's alone (the caller's word).
-                unsafe { out.put(id[p] as usize, xs[j], w[p], rep, phi) };
+                // SAFETY: robot id[p]'s row (position p's, by position) is this chunk's alone (the
+                // caller's word).
+                unsafe { out.put(p, id[p] as usize, xs[j], w[p], rep, phi) };
             }
             (xs[j], wn[j]) = euler_update(xs[j], w[p], ux, uw, dt, period);
             finite &= xs[j].iter().fold(wn[j].is_finite(), |ok, c| ok & c.is_finite());
         }
     }
     finite
+}
+
+/// Robots moved at a time by [`move_out`] before the storage gives their room back.
+const MOVE_BLOCK: usize = 1 << 15;
+
+/// Moves `from` into `to` (each element into its `to.len() / from.len()` values by `put`),
+/// from the end a block at a time, `from` shortened and its room given back after each
+/// block: the two never both hold the whole array. `from` is empty after.
+fn move_out<T>(from: &mut Vec<T>, to: &mut [Real], put: impl Fn(&mut [Real], &T)) {
+    let n = from.len();
+    if n == 0 {
+        *from = Vec::new();
+        return;
+    }
+    let k = to.len() / n;
+    assert_eq!(to.len(), n * k);
+    let mut hi = n;
+    while hi > 0 {
+        let lo = hi.saturating_sub(MOVE_BLOCK);
+        for (to, from) in to[lo * k..hi * k].chunks_exact_mut(k).zip(&from[lo..hi]) {
+            put(to, from);
+        }
+        from.truncate(lo);
+        from.shrink_to_fit();
+        hi = lo;
+    }
+}
+
+/// Puts a row written in storage order (position p's values at p) in robot order, in place:
+/// the values at p belong to robot `id[p]`. The arrays are first rotated so that position 0
+/// lands at its robot (a platoon in order, stored from its `start`, is then in place but for
+/// the robots that changed places), then every cycle of what is left is followed, one swap
+/// per robot out of place; `id` is used up as the record of what is placed.
+fn to_robot_order<const D: usize>(
+    id: &mut [Idx],
+    x: &mut [Real],
+    w: &mut [Real],
+    repulsion: &mut [Real],
+    phi: &mut [Real],
+) {
+    let n = id.len();
+    if n == 0 {
+        return;
+    }
+    let c = id[0] as usize;
+    id.rotate_right(c);
+    w.rotate_right(c);
+    repulsion.rotate_right(c);
+    x.rotate_right(c * D);
+    phi.rotate_right(c * D);
+    for p in 0..n {
+        loop {
+            let j = id[p] as usize;
+            if j == p {
+                break;
+            }
+            // The values at p go to their robot j; j's go to p, to be placed in turn.
+            for d in 0..D {
+                x.swap(p * D + d, j * D + d);
+                phi.swap(p * D + d, j * D + d);
+            }
+            w.swap(p, j);
+            repulsion.swap(p, j);
+            id[p] = id[j];
+            id[j] = j as Idx;
+        }
+    }
 }
 
 /// The repulsion sum of the robot at position `p`, by the walk.
@@ -865,8 +1005,9 @@ unsafe fn step_chunk_avx2<const D: usize, P: Path<D> + ?Sized, const RECORD: boo
                 for l in 0..m {
                     let (p, j) = (p0 + l, j0 + l);
                     let phi = Vector::<D>::from_fn(|d, _| phi[d][l]);
-                    // SAFETY: robot id[p]'s row is this chunk's alone (the caller's word).
-                    unsafe { out.put(id[p] as usize, xs[j], w[p], rep[l], phi) };
+                    // SAFETY: robot id[p]'s row (position p's, by position) is this chunk's alone (the
+                    // caller's word).
+                    unsafe { out.put(p, id[p] as usize, xs[j], w[p], rep[l], phi) };
                 }
             }
             let (xv, wv, probe) = law::euler_update(&xv, wv, &law.ux, law.uw, wv.splat(dt), period);
@@ -892,6 +1033,67 @@ mod tests {
     fn lcg(seed: &mut u64) -> f64 {
         *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn rows_in_storage_order_go_to_robot_order_in_place() {
+        // Random orders, a platoon in order stored from its start (a rotation), the same
+        // with a few robots that changed places, the identity; 2-D and 3-D (x and phi of
+        // D values a robot), against the row put in place out of place.
+        let mut seed = 11u64;
+        for n in [1usize, 2, 7, 1000, 40_000] {
+            let mut orders: Vec<Vec<Idx>> = Vec::new();
+            let mut random: Vec<Idx> = (0..n as Idx).collect();
+            for i in (1..n).rev() {
+                random.swap(i, (lcg(&mut seed) * (i + 1) as f64) as usize);
+            }
+            orders.push(random);
+            let c = n / 3;
+            let rotated: Vec<Idx> = (0..n).map(|p| ((p + c) % n) as Idx).collect();
+            let mut swapped = rotated.clone();
+            for _ in 0..n / 50 {
+                let p = (lcg(&mut seed) * (n - 1) as f64) as usize;
+                swapped.swap(p, p + 1);
+            }
+            orders.extend([rotated, swapped, (0..n as Idx).collect()]);
+            for id in orders {
+                for d in [2usize, 3] {
+                    let value = |k: usize| (k as f64 + 0.25).sqrt();
+                    let (x, w, r, phi): (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) = (
+                        (0..n * d).map(value).collect(),
+                        (0..n).map(|k| -value(k)).collect(),
+                        (0..n).map(|k| value(k) * 3.0).collect(),
+                        (0..n * d).map(|k| -value(k) * 5.0).collect(),
+                    );
+                    let mut want = (vec![0.0; n * d], vec![0.0; n], vec![0.0; n], vec![0.0; n * d]);
+                    for (p, &i) in id.iter().enumerate() {
+                        let i = i as usize;
+                        want.0[i * d..(i + 1) * d].copy_from_slice(&x[p * d..(p + 1) * d]);
+                        want.3[i * d..(i + 1) * d].copy_from_slice(&phi[p * d..(p + 1) * d]);
+                        (want.1[i], want.2[i]) = (w[p], r[p]);
+                    }
+                    let (mut x, mut w, mut r, mut phi, mut id) = (x, w, r, phi, id.clone());
+                    if d == 2 {
+                        to_robot_order::<2>(&mut id, &mut x, &mut w, &mut r, &mut phi);
+                    } else {
+                        to_robot_order::<3>(&mut id, &mut x, &mut w, &mut r, &mut phi);
+                    }
+                    assert!((x, w, r, phi) == want, "n {n} d {d}");
+                    assert!(id.iter().enumerate().all(|(p, &i)| i as usize == p));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn moving_out_a_storage_array_moves_every_value_and_frees_it() {
+        for n in [0usize, 1, MOVE_BLOCK - 1, MOVE_BLOCK, 2 * MOVE_BLOCK + 5] {
+            let mut from: Vec<Vector<2>> = (0..n).map(|i| Vector::<2>::new(i as f64, -(i as f64))).collect();
+            let mut to = vec![f64::NAN; 2 * n];
+            move_out(&mut from, &mut to, |to, from| to.copy_from_slice(from.as_slice()));
+            assert!(from.is_empty() && from.capacity() == 0);
+            assert!(to.chunks_exact(2).enumerate().all(|(i, v)| v == [i as f64, -(i as f64)]), "n {n}");
+        }
     }
 
     #[test]

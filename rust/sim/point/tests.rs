@@ -349,7 +349,7 @@ fn sorted_storage_steps_equal_recorded_steps_bit_for_bit() {
         PathSpec::Line { point: vec![0.0, 1.0], direction: vec![1.0, 0.5] }.build().unwrap(),
         PathSpec::Helix { center: [0.0, 0.0, 0.0], radius: 1.5, pitch: 0.7 }.build().unwrap(),
     ];
-    let mut overtakes = 0;
+    let (mut overtakes, mut deferred) = (0, 0);
     for (case, path) in paths.into_iter().enumerate() {
         // On 2 or more threads, a team (`SortedPlatoon::steps_team`), of 3 threads where the
         // machine has 3 cores (on fewer, a fork-join per step).
@@ -378,7 +378,7 @@ fn sorted_storage_steps_equal_recorded_steps_bit_for_bit() {
             (s.d_opt, s.r, s.r_top, s.big_r, s.d) =
                 (0.9 * gap, 0.5 * gap, 0.1 * gap, radius * gap, 0.5 * gap);
             s.repulsion = kind;
-            let run = |every: u64, threads: Option<usize>| {
+            let mut run = |every: u64, threads: Option<usize>| {
                 let mut sim = PointSimSpec { threads, ..s.clone() }.build().unwrap();
                 let mut frames = sim.frames(64);
                 sim.advance(60, every, &mut frames).unwrap();
@@ -397,6 +397,23 @@ fn sorted_storage_steps_equal_recorded_steps_bit_for_bit() {
                 held.advance_held(3, 1, &mut Discard).unwrap();
                 held.settle();
                 assert_eq!(held.state_flat(), sim.state_flat(), "held calls, on after the last row");
+                // `simulate`'s calls: the start's x and w deferred (written from the start
+                // afterwards), the last row taking the state over; the same bits.
+                let mut last = PointSimSpec { threads, ..s.clone() }.build().unwrap();
+                let mut last_frames = nan_frames(&last, 64);
+                last.defer_start(true);
+                for k in [1, 4, 25, 30] {
+                    last.advance_held(k, every, &mut last_frames).unwrap();
+                }
+                last.snapshot_last(&mut last_frames);
+                assert_eq!(last.robots(), 0, "the last row took the state");
+                if last.start_deferred() {
+                    deferred += 1;
+                    assert!(last_frames.w[..n].iter().all(|w| w.is_nan()), "the start's w unwritten");
+                    let (x, w) = (&mut last_frames.x[..n * s.x0.len() / n], &mut last_frames.w[..n]);
+                    last.start_row(&s.x0, &s.w0, x, w);
+                }
+                assert_eq!(frame_bits(&last_frames), frame_bits(&frames), "last row, every {every}");
                 // A recorder without slots (rows through the state's arrays) records the same.
                 let mut sim = PointSimSpec { threads, ..s.clone() }.build().unwrap();
                 let mut by_row = ByRow(sim.frames(64));
@@ -439,6 +456,18 @@ fn sorted_storage_steps_equal_recorded_steps_bit_for_bit() {
         }
     }
     assert!(overtakes >= 4, "only {overtakes} runs reordered");
+    assert!(deferred >= 16, "only {deferred} runs deferred their start's x and w");
+}
+
+/// Frames for `rows` rows whose room is filled with NaN: a value a recorder's slots leave
+/// unwritten reads NaN (instead of memory never written).
+fn nan_frames(sim: &AnyPointSim, rows: usize) -> Frames {
+    let mut f = sim.frames(rows);
+    for v in [&mut f.x, &mut f.w, &mut f.repulsion, &mut f.path_error] {
+        v.resize(v.capacity(), f64::NAN);
+        v.clear();
+    }
+    f
 }
 
 /// The bits of every recorded array of `f`.

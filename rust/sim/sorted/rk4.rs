@@ -481,8 +481,9 @@ unsafe fn chunk_law<const D: usize, P: Path<D> + ?Sized, const S: usize, const R
             let x = if S == 1 { own.x0[j] } else { own.xs[j] };
             let (ux, uw, rep, phi) = field.terms(x, w[p], f[l], df[l], pass.w_star, period, mu);
             if RECORD {
-                // SAFETY: robot id[p]'s row is this chunk's alone (the caller's word).
-                unsafe { out.put(id[p] as usize, x, w[p], rep, phi) };
+                // SAFETY: robot id[p]'s row (position p's, by position) is this chunk's alone (the
+                // caller's word).
+                unsafe { out.put(p, id[p] as usize, x, w[p], rep, phi) };
             }
             finite &= update::<D, S>(&mut own, j, w0[p], ux, uw, pass.h, period);
         }
@@ -589,8 +590,9 @@ unsafe fn chunk_law_avx2<const D: usize, P: Path<D> + ?Sized, const S: usize, co
                 if RECORD {
                     let x = own.x0[j];
                     let phi = Vector::<D>::from_fn(|d, _| phi[d][l]);
-                    // SAFETY: robot id[p]'s row is this chunk's alone (the caller's word).
-                    unsafe { out.put(id[p] as usize, x, w[p], rep[l], phi) };
+                    // SAFETY: robot id[p]'s row (position p's, by position) is this chunk's alone (the
+                    // caller's word).
+                    unsafe { out.put(p, id[p] as usize, x, w[p], rep[l], phi) };
                 }
                 let ux = Vector::<D>::from_fn(|d, _| ux[d][l]);
                 finite &= update::<D, S>(&mut own, j, w0[p], ux, uw[l], pass.h, period);
