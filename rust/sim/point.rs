@@ -8,7 +8,7 @@ use crate::design::{Coordination, EqualSpacing};
 use crate::error::{check_size, finite, non_negative, positive, CoreError, CoreResult};
 use crate::field::{Field, Gains, Velocities};
 use crate::integrate::{euler_step, rk4_step, Integrator, Rk4Scratch, State};
-use crate::law::{self, wrap};
+use crate::law;
 use crate::math::{Real, Vector};
 use crate::neighbors::{pair_sums, BRUTE_FORCE_MAX};
 use crate::path::{AnyPath, Builtin, Dispatch, Path, PathVisitor};
@@ -179,12 +179,11 @@ where
         let w = spec
             .w0
             .iter()
-            .map(|&wi| finite("robots.w", wi).map(|wi| period.map_or(wi, |p| wrap(wi, p))))
+            .map(|&wi| finite("robots.w", wi).map(|wi| law::wrap_opt(wi, period)))
             .collect::<CoreResult<Vec<_>>>()?;
         adaptive::check_start(&repulsion, &w, period)?;
         let w_star = finite("target.w0", spec.w_star0)?;
-        let target =
-            SharedTarget { w_star: period.map_or(w_star, |p| wrap(w_star, p)), speed: gains.speed, period };
+        let target = SharedTarget { w_star: law::wrap_opt(w_star, period), speed: gains.speed, period };
         let mut sim = PointSim {
             field: Field { path, gains, repulsion, design },
             state: State { x, w, target },
@@ -289,7 +288,7 @@ where
             }
             for (w, uw) in self.state.w.iter_mut().zip(&self.vel.uw) {
                 let next = *w + h * uw;
-                *w = period.map_or(next, |p| wrap(next, p));
+                *w = law::wrap_opt(next, period);
                 ok &= w.is_finite();
             }
             self.state.target.w_star = self.state.target.advanced(h);
@@ -411,7 +410,7 @@ where
         x.copy_from_slice(x0);
         let period = self.field.period();
         for (to, &from) in w.iter_mut().zip(w0) {
-            *to = period.map_or(from, |p| wrap(from, p));
+            *to = law::wrap_opt(from, period);
         }
     }
 

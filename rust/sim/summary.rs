@@ -2,7 +2,7 @@
 //! as they come, so a sweep of many rollouts need not keep their trajectories.
 
 use super::record::{Recorder, Row};
-use crate::law::wrap;
+use crate::law;
 use crate::math::Real;
 
 /// What a run achieved (distances in m, angles in rad, times in s), as `metrics.Summary`.
@@ -282,7 +282,7 @@ impl SummaryRecorder {
             for (last, wi) in self.rel_last.iter_mut().zip(w) {
                 let rel = wi - w_star;
                 let d = rel - *last;
-                dev = dev.max(spec.period.map_or(d, |p| wrap(d, p)).abs());
+                dev = dev.max(law::wrap_opt(d, spec.period).abs());
                 *last = rel;
             }
             held(&mut self.rate_since, dev / (t - self.t_prev) < spec.tol_rate, t);
@@ -362,7 +362,7 @@ impl Recorder for SummaryRecorder {
                 self.settled = self.settled && self.follow == self.reference;
                 for (i, r) in rel.enumerate() {
                     let d = r - self.rel_prev[i];
-                    self.rel_sum[i] += spec.period.map_or(d, |p| wrap(d, p));
+                    self.rel_sum[i] += law::wrap_opt(d, spec.period);
                     self.rel_prev[i] = r;
                 }
             }

@@ -27,7 +27,6 @@ from ..batch import (
     SUMMARY_FIELDS,
     _by_arrays,
     _variant,
-    batch_refusal,
 )
 from ..config import Scenario, as_scenario
 from ..config._checks import _bool, _choice, _cut, _int, _positive, _show, _suggest
@@ -387,9 +386,6 @@ class Plan:
         self.group_size = math.prod(self.sizes[self.shape_dims :])
         self.names = tuple(n for d in dims for n in d.names)
         self.robot_mode = robot
-        #: Whether the rollouts run one by one through :func:`platoon.simulate` (robot runs,
-        #: estimated targets: what :func:`platoon.batch.batch_refusal` refuses), not batched.
-        self.one_by_one = batch_refusal(base) is not None
         # Radians of the *_deg axes, converted once per value as scenario files do.
         self._radians = {
             n: np.array([math.radians(v) for v in values[n].tolist()])

@@ -20,7 +20,7 @@ from tqdm.auto import tqdm
 
 from ..batch import SUMMARY_FIELDS, _variant, batch_refusal, simulate_batch
 from ..config import Scenario
-from ..errors import ConfigError, PlatoonError, SimulationError
+from ..errors import ConfigError, PlatoonError, SimulationError, SimulationInterrupted
 from ..properties import PROPERTY_FIELDS
 from ..simulate import _COLLECTING, collected_warnings
 from .description import ROBOT_FIELDS, Keep, Sweep, load_sweep
@@ -77,6 +77,8 @@ def run_chunk(task: Task) -> ChunkResult:
                 if kept:
                     arrays[f"@{g}.rollouts"] = np.arange(lo, hi, dtype=np.int64)
                     arrays |= {f"{k}@{g}": v for k, v in kept.items()}
+        except SimulationInterrupted:  # Ctrl-C in a rollout run in this thread: the sweep's
+            raise
         except PlatoonError as e:
             where = _where(task, len(parts))
             return ChunkResult(
@@ -239,6 +241,8 @@ def _one_by_one(
         with collected_warnings() as caught:
             try:
                 traj = simulate(sc, progress=False, threads=1)
+            except SimulationInterrupted:  # Ctrl-C, not this rollout's failure
+                raise
             except PlatoonError as e:  # this rollout's: a row of its own, the others go on
                 row = {
                     k: v[0] for k, v in _failed_rows(names, 1, f"{type(e).__name__}: {e}").items()
