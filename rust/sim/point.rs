@@ -953,33 +953,9 @@ where
     pub fn snapshot_last<R: Recorder>(&mut self, frames: &mut R) {
         if self.sorted_in {
             if let Some(slots) = frames.slots(self.sorted.len(), D) {
-                struct Visit<'a, const D: usize> {
-                    sorted: &'a mut SortedPlatoon<D>,
-                    field: &'a Field<D>,
-                    w_star: Real,
-                    dt: Real,
-                    out: Scatter<D>,
-                    parallel: bool,
-                }
-                impl<const D: usize> PathVisitor<D> for Visit<'_, D> {
-                    type Output = ();
-                    fn visit<P: Path<D> + ?Sized>(self, path: &P) {
-                        let Visit { sorted, field, w_star, dt, out, parallel } = self;
-                        // SAFETY: the slots have room for every robot's row, written by
-                        // this call alone (the recorder's word).
-                        unsafe { sorted.record_last(field, path, w_star, dt, parallel, out) };
-                    }
-                }
-                (self.state.x, self.state.w) = (Vec::new(), Vec::new());
-                let out = Scatter::new(Sink::Flat(slots), self.sorted.len());
-                let path = self.field.path.clone();
-                let (w_star, dt) = (self.state.target.w_star, self.dt);
-                let (sorted, field, pool) = (&mut self.sorted, &self.field, &self.pool);
-                pool.run(self.parallel, |parallel| {
-                    Builtin::dispatch(&*path, Visit { sorted, field, w_star, dt, out, parallel })
-                });
+                self.record_sorted(slots, true);
                 // SAFETY: the pass wrote every value of the row into the slots.
-                unsafe { frames.commit(self.step as Real * self.dt, w_star) };
+                unsafe { frames.commit(self.step as Real * self.dt, self.state.target.w_star) };
                 self.sorted = SortedPlatoon::default();
                 (self.sorted_in, self.released, self.hood_stale) = (false, false, false);
                 return;
@@ -992,32 +968,8 @@ where
     /// for a row of every robot: the storage then freed but for its order, the state taken
     /// back from the row.
     fn snapshot_held(&mut self, slots: Slots) {
-        struct Visit<'a, const D: usize> {
-            sim: &'a PointSim<D>,
-            out: Scatter<D>,
-            parallel: bool,
-        }
-        impl<const D: usize> PathVisitor<D> for Visit<'_, D> {
-            type Output = ();
-            fn visit<P: Path<D> + ?Sized>(self, path: &P) {
-                let s = self.sim;
-                // SAFETY: the slots have room for every robot's row, written by this pass
-                // alone (the caller's word).
-                unsafe {
-                    s.sorted.record(&s.field, path, s.state.target.w_star, s.dt, self.parallel, self.out)
-                };
-            }
-        }
         let n = self.sorted.len();
-        self.sorted.release_transient();
-        if !self.released {
-            (self.state.x, self.state.w) = (Vec::new(), Vec::new());
-            self.released = true;
-        }
-        let out = Scatter::new(Sink::Flat(slots), n);
-        let path = self.field.path.clone();
-        let sim = &*self;
-        sim.pool.run(sim.parallel, |parallel| Builtin::dispatch(&*path, Visit { sim, out, parallel }));
+        self.record_sorted(slots, false);
         self.sorted.release();
         // SAFETY: the pass wrote the row's n * D positions and n w into the slots.
         let (x, w) =
@@ -1025,6 +977,47 @@ where
         self.state.x = x.chunks_exact(D).map(Vector::<D>::from_column_slice).collect();
         self.state.w = w.to_vec();
         (self.sorted_in, self.released, self.hood_stale) = (false, false, true);
+    }
+
+    /// The row of the state held in the sorted storage into `slots` (room for every robot),
+    /// by [`SortedPlatoon::record`], or with `last` by [`SortedPlatoon::record_last`] (the
+    /// storage handed over to the row); what only stepping needs, and the state's own x and
+    /// w, freed first.
+    fn record_sorted(&mut self, slots: Slots, last: bool) {
+        struct Visit<'a, const D: usize> {
+            sorted: &'a mut SortedPlatoon<D>,
+            field: &'a Field<D>,
+            w_star: Real,
+            dt: Real,
+            out: Scatter<D>,
+            parallel: bool,
+            last: bool,
+        }
+        impl<const D: usize> PathVisitor<D> for Visit<'_, D> {
+            type Output = ();
+            fn visit<P: Path<D> + ?Sized>(self, path: &P) {
+                let Visit { sorted, field, w_star, dt, out, parallel, last } = self;
+                // SAFETY: the slots have room for every robot's row, written by this pass
+                // alone (the caller's word).
+                unsafe {
+                    if last {
+                        sorted.record_last(field, path, w_star, dt, parallel, out)
+                    } else {
+                        sorted.record(field, path, w_star, dt, parallel, out)
+                    }
+                };
+            }
+        }
+        self.sorted.release_transient();
+        (self.state.x, self.state.w) = (Vec::new(), Vec::new());
+        self.released = true;
+        let out = Scatter::new(Sink::Flat(slots), self.sorted.len());
+        let path = self.field.path.clone();
+        let (w_star, dt) = (self.state.target.w_star, self.dt);
+        let (sorted, field, pool) = (&mut self.sorted, &self.field, &self.pool);
+        pool.run(self.parallel, |parallel| {
+            Builtin::dispatch(&*path, Visit { sorted, field, w_star, dt, out, parallel, last })
+        });
     }
 }
 
