@@ -20,6 +20,7 @@ from platoon.cli import main
 from platoon.metrics import properties
 
 PROPS = importlib.import_module("platoon.properties")
+PROPERTY_FIELDS = PROPS.PROPERTY_FIELDS
 
 
 def _run(name: str, **changes: object) -> platoon.Trajectory:
@@ -262,6 +263,15 @@ def _same_as_properties(res: platoon.BatchResult, scs: list[platoon.Scenario]) -
         for k, name in times.items():
             since = getattr(p, name).since
             assert (math.isnan(s[k]) and since is None) or s[k] == since, (b, k, s[k], since)
+        # Properties.row(), which sweeps of one-by-one rollouts write, gives the batch's columns.
+        row = p.row()
+        for k in PROPERTY_FIELDS:
+            want, got = row[k], s[k]
+            if want is None:
+                continue
+            same = got == want or (math.isnan(float(got)) and math.isnan(float(want)))
+            assert same, (b, k, got, want)
+            seen.add((k, "row"))
     assert seen  # the comparisons ran
 
 
